@@ -135,7 +135,7 @@ class _Conflict:
     t: float
     overcost: float = 0.0
     kind: int = 0  # 2 cardinal, 1 semi-cardinal, 0 non-cardinal
-    #: paths found while classifying: side -> (number of the agent's constraints then, path)
+    #: paths found while classifying: side -> (the agent's constraint tuple then, path)
     cache: dict = field(default_factory=dict)
     #: the negative constraints of each side, once computed (they depend only on the two
     #: paths, which stay as they are while the conflict is inherited)
@@ -282,7 +282,7 @@ class CCBS:
             agent = (c.a1, c.a2)[side]
             base = self._agent_constraints(node, agent)
             path = self._plan(agent, base + neg[side])
-            c.cache[side] = (len(base), path)
+            c.cache[side] = (base, path)
             costs.append(path.cost - paths[agent].cost)
         d1, d2 = costs
         if math.isinf(d1) and math.isinf(d2):
@@ -437,7 +437,7 @@ class CCBS:
             agent = agents[side]
             base = node.cons[agent]
             cached = c.cache.get(side)
-            if cached is not None and cached[0] == len(base):
+            if cached is not None and cached[0] is base:
                 path = cached[1]
             else:
                 path = self._plan(agent, base + neg[side])
@@ -450,8 +450,9 @@ class CCBS:
             if positive is not None:
                 if not _satisfies(paths[positive.agent], positive):
                     continue
-                cons[positive.agent] = cons[positive.agent] + (positive,)
-                n_new += 1
+                merged = _add_landmark(cons[positive.agent], positive)
+                n_new += len(merged) - len(cons[positive.agent])
+                cons[positive.agent] = merged
             new_paths = list(paths)
             new_paths[agent] = path
             child = _Node(
@@ -474,6 +475,34 @@ class CCBS:
             pos = self.p.graphs[a].coords[path.vertices]
             wps.append(np.column_stack([path.times, pos]))
         return Plan(tuple(self.p.names), tuple(wps), tuple(self.p.shapes))
+
+
+def _add_landmark(cons: tuple[Constraint, ...], new: Constraint) -> tuple[Constraint, ...]:
+    """An agent's constraints with the positive ``new`` added where that keeps its
+    landmarks exact for SIPP, which meets them one after another in window order.
+
+    Each positive constraint only asks for *some* start of its move inside its window, so
+    two positives on the same move with nested windows are met by one move: the outer one
+    is implied by the inner and dropped. Two positives whose windows overlap otherwise
+    could be met in either order, or by one move, which the ordered search does not see;
+    then ``new`` is left out. Leaving out a disjoint-splitting positive keeps the split
+    sound (the child only loses pruning), so the search stays optimal."""
+    overlapping = [
+        i
+        for i, c in enumerate(cons)
+        if c.positive and c.u != c.v and max(c.t1, new.t1) <= min(c.t2, new.t2) + EPS
+    ]
+    if not overlapping:
+        return cons + (new,)
+    if len(overlapping) == 1:
+        old = cons[overlapping[0]]
+        if (old.u, old.v) == (new.u, new.v):
+            if new.t1 - EPS <= old.t1 and old.t2 <= new.t2 + EPS:
+                return cons  # old is inside new: new adds nothing
+            if old.t1 - EPS <= new.t1 and new.t2 <= old.t2 + EPS:
+                i = overlapping[0]
+                return cons[:i] + cons[i + 1 :] + (new,)  # new is inside old: old is implied
+    return cons
 
 
 def _satisfies(path: Path, positive: Constraint) -> bool:

@@ -121,6 +121,36 @@ def _safe_intervals(
     return safe
 
 
+def ordered_landmarks(landmarks: list[Constraint]) -> list[Constraint]:
+    """Positive constraints sorted by window, in the form the search meets exactly: one
+    after another, each by its own move.
+
+    A positive constraint asks for some start of its move inside its window, so of two on
+    the same move with nested windows the inner one implies the outer, which is dropped.
+    Any other two windows must be disjoint (then every path meets them in window order);
+    overlapping ones raise ValueError, since either order (or one shared move) could meet
+    them. CCBS only adds positives that keep to this (``planners.ccbs._add_landmark``)."""
+    kept: list[Constraint] = []
+    for c in sorted(landmarks, key=lambda c: (c.t1, c.t2)):
+        for i, k in enumerate(kept):
+            if max(k.t1, c.t1) > min(k.t2, c.t2) + EPS:
+                continue
+            if (k.u, k.v) == (c.u, c.v) and c.t1 - EPS <= k.t1 and k.t2 <= c.t2 + EPS:
+                break  # c contains k: implied
+            if (k.u, k.v) == (c.u, c.v) and k.t1 - EPS <= c.t1 and c.t2 <= k.t2 + EPS:
+                kept[i] = c  # k contains c: k is implied
+                break
+            raise ValueError(
+                f"sipp: positive constraints on moves {k.u}->{k.v} [{k.t1}, {k.t2}] and "
+                f"{c.u}->{c.v} [{c.t1}, {c.t2}] have overlapping windows; they must be "
+                "disjoint unless one window of a move lies inside the other"
+            )
+        else:
+            kept.append(c)
+    kept.sort(key=lambda c: (c.t1, c.t2))
+    return kept
+
+
 class Workspace:
     """Per-graph scratch arrays that map constrained vertices and moves to their slots in
     the kernel's interval tables; reset after every search, so a search costs O(constraints)
@@ -214,6 +244,8 @@ def sipp(
             e = c.e if c.e >= 0 else graph.edge_index(c.u, c.v)
             if e >= 0:  # a constraint on a move the graph does not have forbids nothing
                 move_cons.setdefault(e, []).append((c.t1, c.t2))
+    if len(landmarks) > 1:
+        landmarks = ordered_landmarks(landmarks)
     inv_speed = 1.0 / speed
     h_goal = dist.to(goal)
     if not math.isfinite(h_goal[start]):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ from hypothesis import strategies as st
 
 import planners
 from planners import CCBSConfig, Grid, Shape, ccbs, validate
+from planners.sipp import Constraint
 from tests.conftest import CCBS_DATA
 
 # -------------------------------------------------------------------- reference rows
@@ -66,6 +68,32 @@ def test_reference_rows_found():
         pytest.skip(f"benchmark data not found at {CCBS_DATA}")
     sets = {r["set"] for r in _reference_rows()}
     assert len(_reference_rows()) >= 40 and len(sets) >= 5, "the CI subset is too thin"
+
+
+def test_same_move_landmarks_keep_the_optimum(ccbs_data):
+    """roadmap-dense, 20 agents: disjoint splitting keeps adding positives on a move the
+    agent already must make, with nested windows. When each positive needed its own move
+    the search lost the optimum here (2767.6229 instead of the reference's 2767.5130)."""
+    world = _world("roadmap-dense")
+    tasks = planners.load_task(ccbs_data / "roadmap-dense" / "task-1.xml", 20)
+    res = ccbs(world, [t.start for t in tasks], [t.goal for t in tasks])
+    assert res.solved, res.status
+    assert res.sum_of_costs == pytest.approx(2767.5130073061127, abs=1e-6)
+    assert validate(res.plan, world).ok
+
+
+def test_landmarks_are_added_only_where_the_ordered_search_is_exact():
+    add = sys.modules["planners.ccbs"]._add_landmark
+    neg = Constraint(0, 5, 5, 0.0, 1.0)
+    outer = Constraint(0, 1, 2, 1.0, 9.0, True)
+    inner = Constraint(0, 1, 2, 2.0, 3.0, True)
+    other = Constraint(0, 3, 4, 2.0, 4.0, True)
+    later = Constraint(0, 3, 4, 10.0, 11.0, True)
+    assert add((neg,), outer) == (neg, outer)
+    assert add((neg, inner), outer) == (neg, inner)  # implied by inner
+    assert add((neg, outer), inner) == (neg, inner)  # inner replaces outer
+    assert add((neg, outer), other) == (neg, outer)  # overlaps another move: left out
+    assert add((neg, outer), later) == (neg, outer, later)  # disjoint: added
 
 
 # ------------------------------------------------------------------ counterexample

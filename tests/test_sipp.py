@@ -68,3 +68,28 @@ def test_final_arrival_bound_for_an_agent_starting_at_its_goal(grid3):
     assert verts[0] == 2 and verts[-1] == 2 and len(verts) >= 3 and cost == 2.0
     with pytest.raises(ValueError, match="goal"):
         _run(grid3, 0, 2, [Constraint(0, 4, 4, 1.0, INF, True)])
+
+
+def test_nested_landmarks_on_one_move_are_met_by_one_move(grid3):
+    # two positives on 0 -> 1, [0, 3] inside [0, 5]: one move at t = 0 meets both; an
+    # ordered search that wanted one move per landmark would go 0-1-0-1-2 (cost 4)
+    cons = [Constraint(0, 0, 1, 0.0, 5.0, True), Constraint(0, 0, 1, 0.0, 3.0, True)]
+    assert _run(grid3, 0, 2, cons) == ([0, 1, 2], [0.0, 1.0, 2.0], 2.0)
+    # the inner window decides: it starts at 1.5, so the move waits for it
+    cons = [Constraint(0, 0, 1, 0.0, 5.0, True), Constraint(0, 0, 1, 1.5, 3.0, True)]
+    verts, times, cost = _run(grid3, 0, 2, cons)
+    assert verts == [0, 0, 1, 2] and times[1] == 1.5 and cost == 3.5
+
+
+def test_disjoint_landmarks_on_one_move_need_two_moves(grid3):
+    cons = [Constraint(0, 0, 1, 0.0, 0.5, True), Constraint(0, 0, 1, 2.0, 2.5, True)]
+    verts, times, cost = _run(grid3, 0, 2, cons)
+    starts = [times[i] for i in range(len(verts) - 1) if (verts[i], verts[i + 1]) == (0, 1)]
+    assert len(starts) == 2 and starts[0] <= 0.5 and 2.0 <= starts[1] <= 2.5
+    assert cost == 4.0  # 0-1 (t=1), 1-0 (t=2), 0-1 (t=3), 1-2 (t=4)
+
+
+def test_overlapping_landmarks_on_different_moves_are_refused(grid3):
+    cons = [Constraint(0, 0, 1, 0.0, 5.0, True), Constraint(0, 1, 2, 1.0, 3.0, True)]
+    with pytest.raises(ValueError, match="overlapping windows"):
+        _run(grid3, 0, 2, cons)
