@@ -126,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", choices=("full", "vanilla"), help="only this configuration")
     ap.add_argument("--quick", action="store_true", help="only rows the reference solved < 0.05 s")
     ap.add_argument("--time-limit", type=float, default=30.0, help="per row, s (default 30)")
-    ap.add_argument("--branching", choices=("delta", "reference"), default="delta")
+    ap.add_argument("--branching", choices=("stay", "delta", "reference"), default="stay")
     ap.add_argument("--jobs", type=int, default=1, help="parallel processes (timings get noisier)")
     ap.add_argument("--csv", help="write per-row results here")
     a = ap.parse_args(argv)

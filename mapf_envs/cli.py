@@ -36,8 +36,9 @@ def _plan_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--agents", "-n", type=int, help="use the first N agents of the task")
     p.add_argument(
         "--branching",
-        choices=("delta", "reference"),
-        help="delta-BR (sound, default) or the reference's branching rule",
+        choices=("stay", "delta", "reference"),
+        help="wait-move conflict split: stay (sound, default), delta (delta-BR, sound) or "
+        "the reference's rule (unsound)",
     )
     p.add_argument("--radius", type=float, help="agent radius (default: config or sqrt(2)/4)")
     p.add_argument("--out", "-o", help="write the plan: .xml (reference log) or .json (ours)")

@@ -15,19 +15,26 @@ Enhancements, each switchable in :class:`CCBSConfig`:
   other forces it (a positive constraint / landmark) and forbids agent j's action.
 * ``hlh_type``: 0 none; 1 the LP bound (minimise sum x_a subject to x_a + x_b >= delta_ab
   over the node's cardinal conflicts); 2 greedy matching of disjoint cardinal conflicts.
-* ``branching``: ``"delta"`` (default) is delta-BR (Combrink, Roselli, Fabian, 2025): a
-  conflict between a wait and a move forbids the waiting agent to be at its vertex during
-  [cs + delta, ce) and the moving agent to start during [t, t + delta), with
-  delta = min(gamma (ce - cs), wait end - cs), where [cs, ce) is the time the move spends
-  within reach of the vertex. Every solution keeps one child, so the search is sound and
-  complete. When the waiting agent is parked at its goal since before cs, the split is
-  sharper and still loses no solution: one child requires its final arrival at the goal
-  to be at cs or later, the other forbids the move from t on (if the agent stays parked
-  from cs, every later start of that move collides). ``"reference"`` is the reference
-  implementation's rule (the unsafe interval of each action against the other at its own
-  time, waits treated as fixed-length actions), which can prune optimal solutions.
+* ``branching``: how a conflict between a wait (agent i at vertex u over [s, e)) and a
+  move (agent j, started at t, within reach of u during [cs, ce)) is split:
 
-Move-move conflicts use the exact unsafe interval in both modes: for two fixed-length
+  - ``"stay"`` (default): j keeps the reference's constraint (no start in [t, t'), t'
+    the last start that still hits i's wait as it is); i gets a *stay constraint*: no
+    visit to u that arrives before ce and is still there at e. If i is parked at its
+    goal (e = inf), its final arrival must come at ce or later. Any plan breaking both
+    has i at u from before j has passed until j, started in [t, t'), comes by: a
+    collision. So every solution keeps one child (sound and complete), and j's side
+    prunes as much as the reference's rule, which is what makes this fast.
+  - ``"delta"``: delta-BR (Combrink, Roselli, Fabian, 2025): i may not be at u during
+    [cs + delta, ce) and j may not start during [t, t + delta), with
+    delta = min(gamma (ce - cs), e - cs); sound, but j advances by at most delta per
+    split, so a long wait costs many splits. A parked waiter is split as in "stay"
+    (final arrival at cs or later / the move forbidden from t on).
+  - ``"reference"``: the reference implementation's rule (each action's unsafe interval
+    against the other at its own time, waits treated as fixed-length actions), which can
+    prune optimal solutions.
+
+Move-move conflicts use the exact unsafe interval in every mode: for two fixed-length
 motions the set of colliding start-time offsets is one interval, so forbidding each
 agent's start over its own unsafe interval loses no solution.
 """
@@ -45,10 +52,18 @@ from typing import Literal
 import numpy as np
 
 from planners.conflicts import action, first_conflict, unsafe_end, vertex_window
-from planners.geometry import EPS, INF, Shape, pair_extent
+from planners.geometry import EPS, INF, Shape, first_conflicts_with, pair_extent
 from planners.graph import Graph, Grid, Roadmap, build_graph
 from planners.plan import Plan
-from planners.sipp import Constraint, Distances, Path, Workspace, sipp
+from planners.sipp import (
+    _NO_CONSTRAINTS,
+    Constraint,
+    Distances,
+    Path,
+    Workspace,
+    constraint_array,
+    sipp,
+)
 
 
 class TimeLimitReached(Exception):
@@ -62,7 +77,7 @@ class CCBSConfig:
     use_cardinal: bool = True
     use_disjoint_splitting: bool = True
     hlh_type: int = 2
-    branching: Literal["delta", "reference"] = "delta"
+    branching: Literal["stay", "delta", "reference"] = "stay"
     #: delta-BR's gamma in (0, 1): the share of the collision window given to the mover;
     #: 0.9 expands 1.7x fewer nodes than 0.5 on roadmap-sparse (n = 15) and the same
     #: on grids, with the same (optimal) costs
@@ -75,9 +90,10 @@ class CCBSConfig:
     def __post_init__(self) -> None:
         if self.hlh_type not in (0, 1, 2):
             raise ValueError(f"CCBSConfig.hlh_type must be 0, 1 or 2, got {self.hlh_type!r}")
-        if self.branching not in ("delta", "reference"):
+        if self.branching not in ("stay", "delta", "reference"):
             raise ValueError(
-                f"CCBSConfig.branching must be 'delta' or 'reference', got {self.branching!r}"
+                "CCBSConfig.branching must be 'stay', 'delta' or 'reference', "
+                f"got {self.branching!r}"
             )
         if not 0.0 < self.gamma < 1.0:
             raise ValueError(f"CCBSConfig.gamma must be in (0, 1), got {self.gamma!r}")
@@ -140,6 +156,8 @@ class _Conflict:
     #: the negative constraints of each side, once computed (they depend only on the two
     #: paths, which stay as they are while the conflict is inherited)
     neg: tuple | None = None
+    #: the same as constraint arrays, for SIPP
+    neg_arr: tuple | None = None
 
 
 @dataclass
@@ -148,6 +166,8 @@ class _Node:
     cost: float
     #: per agent, all constraints on it at this node (tuples shared with the parent)
     cons: list[tuple[Constraint, ...]]
+    #: the same as constraint arrays (what SIPP reads; shared with the parent likewise)
+    arrs: list[np.ndarray]
     conflicts: list[_Conflict] = field(default_factory=list)
     h: float = 0.0
     n_cons: int = 0
@@ -171,6 +191,10 @@ class _Problem:
         self.names = names
         self.n = len(starts)
         self.extent = [[pair_extent(a, b) for b in shapes] for a in shapes]
+        ext = np.array(self.extent, dtype=float).reshape(self.n, self.n, 2)
+        #: per pair: horizontal and vertical collision extents, as arrays for the kernels
+        self.extent_r = np.ascontiguousarray(ext[:, :, 0])
+        self.extent_h = np.ascontiguousarray(ext[:, :, 1])
 
 
 class CCBS:
@@ -183,7 +207,7 @@ class CCBS:
         self.deadline = INF
 
     # ------------------------------------------------------------- low level
-    def _plan(self, agent: int, constraints: Sequence[Constraint]) -> Path:
+    def _plan(self, agent: int, constraints: np.ndarray) -> Path:
         if time.perf_counter() > self.deadline:
             raise TimeLimitReached
         p = self.p
@@ -198,6 +222,7 @@ class CCBS:
         )
         self.stats.ll_searches += 1
         self.stats.ll_expanded += path.expanded
+        path.pos = self.p.graphs[agent].coords[path.vertices]
         return path
 
     def _positions(self, agent: int, path: Path) -> np.ndarray:
@@ -229,6 +254,7 @@ class CCBS:
                 tuple(self._constraints_for(paths, c, True)),
                 tuple(self._constraints_for(paths, c, False)),
             )
+            c.neg_arr = (constraint_array(c.neg[0]), constraint_array(c.neg[1]))
         return c.neg
 
     def _constraints_for(self, paths: list[Path], c: _Conflict, first: bool) -> list[Constraint]:
@@ -245,10 +271,22 @@ class CCBS:
         me_waits = u_me == v_me
         ot_waits = vo[i_other] == vo[min(i_other + 1, len(vo) - 1)]
         g = self.p.graphs[me]
-        if self.cfg.branching == "delta" and me_waits != ot_waits:
+        if self.cfg.branching != "reference" and me_waits != ot_waits:
             mover = act_ot if me_waits else act_me
             waiter = act_me if me_waits else act_ot
             cs, ce = vertex_window(mover, waiter[0], R, H)
+            if self.cfg.branching == "stay":
+                # the mover keeps the reference's constraint (no start while it would still
+                # hit the wait as it is); the waiter may not arrive before the mover has
+                # passed and still be there when its wait now ends (for a parked waiter:
+                # its final arrival comes after the mover has passed). Every plan breaking
+                # both collides, so the split is sound.
+                if me_waits:
+                    return [Constraint(me, u_me, u_me, ce, waiter[3], stay=True)]
+                e = g.edge_index(u_me, v_me)
+                return [
+                    Constraint(me, u_me, v_me, act_me[2], unsafe_end(act_me, act_ot, R, H), e=e)
+                ]
             if waiter[3] == INF and waiter[2] <= cs - EPS:
                 # the waiter is parked at its goal since before the mover comes by: either
                 # it stays parked from cs on (then the move collides for every later start:
@@ -277,11 +315,11 @@ class CCBS:
         neither side can be re-planned (the node has no solution)."""
         paths = node.paths
         costs = []
-        neg = self._negatives(paths, c)
+        self._negatives(paths, c)  # fills c.neg_arr
         for side in (0, 1):
             agent = (c.a1, c.a2)[side]
             base = self._agent_constraints(node, agent)
-            path = self._plan(agent, base + neg[side])
+            path = self._plan(agent, np.concatenate((node.arrs[agent], c.neg_arr[side])))
             c.cache[side] = (base, path)
             costs.append(path.cost - paths[agent].cost)
         d1, d2 = costs
@@ -336,15 +374,21 @@ class CCBS:
         """Recompute conflicts of ``changed`` in ``node`` (others are inherited)."""
         kept = [c for c in node.conflicts if c.a1 != changed and c.a2 != changed]
         fresh = []
-        for other in range(self.p.n):
-            if other == changed:
-                continue
+        paths = node.paths
+        pos = np.concatenate([x.pos for x in paths])  # every path has pos (see _plan)
+        times = np.concatenate([x.times for x in paths])
+        counts = np.array([len(x.times) for x in paths], dtype=np.int64)
+        i_lo, i_hi = first_conflicts_with(
+            changed, pos, times, counts, self.p.extent_r[changed], self.p.extent_h[changed]
+        )
+        for other in np.flatnonzero(i_lo >= 0).tolist():
             a, b = (other, changed) if other < changed else (changed, other)
-            c = self._find_conflict(node.paths, a, b)
-            if c is not None:
-                if self.cfg.use_cardinal and not self._classify(node, c):
-                    return False
-                fresh.append(c)
+            ia, ib = int(i_lo[other]), int(i_hi[other])
+            t = min(float(paths[a].times[ia]), float(paths[b].times[ib]))
+            c = _Conflict(a, b, ia, ib, t)
+            if self.cfg.use_cardinal and not self._classify(node, c):
+                return False
+            fresh.append(c)
         node.conflicts = kept + fresh
         return True
 
@@ -364,12 +408,12 @@ class CCBS:
         p = self.p
         paths = []
         for a in range(p.n):
-            path = self._plan(a, [])
+            path = self._plan(a, _NO_CONSTRAINTS)
             if math.isinf(path.cost):
                 self.stats.runtime_s = time.perf_counter() - t0
                 return CCBSResult("infeasible", None, None, self.stats)
             paths.append(path)
-        root = _Node(paths, float(sum(x.cost for x in paths)), [()] * p.n)
+        root = _Node(paths, float(sum(x.cost for x in paths)), [()] * p.n, [_NO_CONSTRAINTS] * p.n)
         for a, b in itertools.combinations(range(p.n), 2):
             c = self._find_conflict(paths, a, b)
             if c is not None:
@@ -436,29 +480,38 @@ class CCBS:
         for side in (0, 1):
             agent = agents[side]
             base = node.cons[agent]
+            arr = np.concatenate((node.arrs[agent], c.neg_arr[side]))
             cached = c.cache.get(side)
             if cached is not None and cached[0] is base:
                 path = cached[1]
             else:
-                path = self._plan(agent, base + neg[side])
+                path = self._plan(agent, arr)
             if math.isinf(path.cost):
                 continue
             cons = list(node.cons)
+            arrs = list(node.arrs)
             cons[agent] = base + neg[side]
+            arrs[agent] = arr
             n_new = len(neg[side])
             positive = positives[side]
             if positive is not None:
                 if not _satisfies(paths[positive.agent], positive):
                     continue
-                merged = _add_landmark(cons[positive.agent], positive)
-                n_new += len(merged) - len(cons[positive.agent])
-                cons[positive.agent] = merged
+                pa = positive.agent
+                merged = _add_landmark(cons[pa], positive)
+                if len(merged) > len(cons[pa]):
+                    arrs[pa] = np.concatenate((arrs[pa], constraint_array((positive,))))
+                elif merged is not cons[pa]:
+                    arrs[pa] = constraint_array(merged)
+                n_new += len(merged) - len(cons[pa])
+                cons[pa] = merged
             new_paths = list(paths)
             new_paths[agent] = path
             child = _Node(
                 new_paths,
                 node.cost - paths[agent].cost + path.cost,
                 cons,
+                arrs,
                 node.conflicts,
                 0.0,
                 node.n_cons + n_new,
@@ -588,8 +641,8 @@ def warm_up() -> None:
     _COMPILED = True
     grid = Grid(np.zeros((2, 3), dtype=bool))
     # a head-on swap in a 2 x 3 grid exercises moves, waits, vertex and move constraints
-    # and landmarks, in both branching modes
-    for branching in ("delta", "reference"):
+    # and landmarks, in every branching mode
+    for branching in ("stay", "delta", "reference"):
         ccbs(grid, [(0, 0), (0, 2)], [(0, 2), (0, 0)], config=CCBSConfig(branching=branching))
 
 

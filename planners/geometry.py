@@ -393,6 +393,51 @@ def first_conflict(pa, ta, pb, tb, R, H):
             j += 1
 
 
+@njit(cache=True)
+def first_conflicts_with(a, pos, times, counts, R, H):
+    """:func:`first_conflict` of agent ``a``'s path against every other agent's, in one
+    call: the paths are packed, agent k's nodes being the next counts[k] rows of ``pos``
+    (N, 3) and ``times`` (N,); R[k], H[k] are the pair's collision extents. Pairs whose
+    paths' bounding boxes stay apart (paths last forever, so that is exact) are skipped.
+
+    Returns (i_lo, i_hi) arrays over agents: the colliding action indices of the pair
+    (min(a, k), max(a, k)) in that order, or -1 where the pair does not collide."""
+    n = counts.shape[0]
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    for k in range(n):
+        offsets[k + 1] = offsets[k] + counts[k]
+    box = np.empty((n, 6))
+    for k in range(n):
+        for d in range(3):
+            box[k, d] = INF
+            box[k, 3 + d] = -INF
+        for r in range(offsets[k], offsets[k + 1]):
+            for d in range(3):
+                box[k, d] = min(box[k, d], pos[r, d])
+                box[k, 3 + d] = max(box[k, 3 + d], pos[r, d])
+    i_lo = np.full(n, -1, dtype=np.int64)
+    i_hi = np.full(n, -1, dtype=np.int64)
+    sa, ea = offsets[a], offsets[a + 1]
+    for k in range(n):
+        if k == a:
+            continue
+        apart = False
+        for d in range(3):
+            lim = R[k] if d < 2 else H[k]
+            if box[k, d] - box[a, 3 + d] >= lim or box[a, d] - box[k, 3 + d] >= lim:
+                apart = True
+        if apart:
+            continue
+        sk, ek = offsets[k], offsets[k + 1]
+        if k < a:
+            x, y = first_conflict(pos[sk:ek], times[sk:ek], pos[sa:ea], times[sa:ea], R[k], H[k])
+        else:
+            x, y = first_conflict(pos[sa:ea], times[sa:ea], pos[sk:ek], times[sk:ek], R[k], H[k])
+        i_lo[k] = x
+        i_hi[k] = y
+    return i_lo, i_hi
+
+
 # ------------------------------------------------------------ obstacle tests
 @njit(cache=True)
 def _seg_seg_dist2(p0x, p0y, p1x, p1y, q0x, q0y, q1x, q1y):

@@ -6,11 +6,16 @@ Constraints (all for one agent, times in seconds):
   time in [t1, t2); the search pushes such a departure to t2 (waiting at u before it);
 * a *vertex constraint* ``(v, v, t1, t2)``: the agent must not be at v during [t1, t2);
   the vertex's safe intervals are the complement, closed at both ends;
+* a *stay constraint* ``(v, v, t1, t2, stay=True)``: no visit to v may arrive before t1
+  and still be there at t2; each such constraint splits the safe interval holding t1 into
+  two search states (arrived before t1: must leave before t2; arrived later: free);
 * a *positive constraint* (landmark, from disjoint splitting) ``(u, v, t1, t2)``: the agent
   must start the move u -> v at some time in [t1, t2]. Landmarks are ordered by t1 and the
-  search state carries how many have been met, so one A* search handles them all exactly.
+  search state carries how many have been met, so one A* search handles them all exactly;
+* a *final-arrival bound* ``(g, g, t1, inf, positive=True)`` on the goal g: the agent's
+  last arrival at its goal is at t1 or later.
 
-A state is (vertex, safe interval, landmarks met); the earliest arrival dominates. The
+A state is (vertex, safe interval piece, landmarks met); the earliest arrival dominates. The
 heuristic is the exact travel time to the goal (a reverse Dijkstra, cached per target)
 chained through the remaining landmarks. The goal must be reached in its last, unbounded
 safe interval, after which the agent stays there.
@@ -47,6 +52,9 @@ class Constraint(NamedTuple):
     t2: float
     positive: bool = False
     e: int = -1
+    #: a *stay constraint* (u == v): no visit to u that arrives before t1 and is still
+    #: there at t2 (the agent may come at t1 or later, or leave before t2)
+    stay: bool = False
 
     def as_positive(self) -> Constraint:
         """The same constraint made positive (the agent must make that move)."""
@@ -91,66 +99,6 @@ class Distances:
         return d
 
 
-def _merge(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
-    out: list[tuple[float, float]] = []
-    for a, b in sorted(intervals):
-        if out and a <= out[-1][1] + EPS:
-            if b > out[-1][1]:
-                out[-1] = (out[-1][0], b)
-        else:
-            out.append((a, b))
-    return out
-
-
-def _safe_intervals(
-    unsafe: list[tuple[float, float]], keep_origin: bool = False
-) -> list[tuple[float, float]]:
-    """Complement of merged unsafe intervals in [0, inf). With ``keep_origin`` (the start
-    vertex) an unsafe interval that begins at 0 still leaves the instant [0, 0], so the
-    agent may leave at once, as in the reference."""
-    safe: list[tuple[float, float]] = []
-    start = 0.0
-    for a, b in unsafe:
-        if a > start:
-            safe.append((start, a))
-        elif keep_origin and not safe and start == 0.0:
-            safe.append((0.0, 0.0))
-        start = max(start, b)
-    if start < INF:
-        safe.append((start, INF))
-    return safe
-
-
-def ordered_landmarks(landmarks: list[Constraint]) -> list[Constraint]:
-    """Positive constraints sorted by window, in the form the search meets exactly: one
-    after another, each by its own move.
-
-    A positive constraint asks for some start of its move inside its window, so of two on
-    the same move with nested windows the inner one implies the outer, which is dropped.
-    Any other two windows must be disjoint (then every path meets them in window order);
-    overlapping ones raise ValueError, since either order (or one shared move) could meet
-    them. CCBS only adds positives that keep to this (``planners.ccbs._add_landmark``)."""
-    kept: list[Constraint] = []
-    for c in sorted(landmarks, key=lambda c: (c.t1, c.t2)):
-        for i, k in enumerate(kept):
-            if max(k.t1, c.t1) > min(k.t2, c.t2) + EPS:
-                continue
-            if (k.u, k.v) == (c.u, c.v) and c.t1 - EPS <= k.t1 and k.t2 <= c.t2 + EPS:
-                break  # c contains k: implied
-            if (k.u, k.v) == (c.u, c.v) and k.t1 - EPS <= c.t1 and c.t2 <= k.t2 + EPS:
-                kept[i] = c  # k contains c: k is implied
-                break
-            raise ValueError(
-                f"sipp: positive constraints on moves {k.u}->{k.v} [{k.t1}, {k.t2}] and "
-                f"{c.u}->{c.v} [{c.t1}, {c.t2}] have overlapping windows; they must be "
-                "disjoint unless one window of a move lies inside the other"
-            )
-        else:
-            kept.append(c)
-    kept.sort(key=lambda c: (c.t1, c.t2))
-    return kept
-
-
 class Workspace:
     """Per-graph scratch arrays that map constrained vertices and moves to their slots in
     the kernel's interval tables; reset after every search, so a search costs O(constraints)
@@ -163,54 +111,17 @@ class Workspace:
         #: between searches (the kernel clears what it touched)
         self.best = np.full(graph.n_vertices, -1, dtype=np.int64)
 
-    def best_table(self, n_states: int) -> np.ndarray:
-        """The per-state best-node table (all -1), grown to at least ``n_states`` entries."""
-        if len(self.best) < n_states:
-            self.best = np.full(n_states, -1, dtype=np.int64)
-        return self.best
+
+#: columns of a constraint array: one row per Constraint, fields in its order
+N_FIELDS = len(Constraint._fields)
+_NO_CONSTRAINTS = np.zeros((0, N_FIELDS))
 
 
-_ZERO_PTR = np.zeros(1, dtype=np.int64)
-_EMPTY_IV = np.zeros((0, 2))
-_NO_LANDMARKS = (
-    np.zeros(0, dtype=np.int64),
-    np.zeros(0, dtype=np.int64),
-    np.zeros(0),
-    np.zeros(0),
-    np.zeros(0),
-    np.zeros(1),
-)
-
-
-def _landmark_tables(graph: Graph, landmarks, h_goal, inv_speed):
-    """Arrays the kernel needs for landmarks sorted by time: sources, targets, windows,
-    move times and the chained tail heuristic (s). Between landmarks the heuristic is the
-    straight-line distance (moves are straight segments, so it is admissible); after the
-    last one it is the exact distance to the goal."""
-    landmarks.sort(key=lambda c: (c.t1, c.t2))
-    n = len(landmarks)
-    lm_len = np.zeros(n)
-    tail = np.zeros(n + 1)
-    coords = graph.coords
-    for k in range(n - 1, -1, -1):
-        length = graph.edge_length(landmarks[k].u, landmarks[k].v)
-        if length is None:
-            return None
-        lm_len[k] = length * inv_speed
-        if k == n - 1:
-            after = h_goal[landmarks[k].v] * inv_speed
-        else:
-            gap = coords[landmarks[k + 1].u] - coords[landmarks[k].v]
-            after = math.sqrt(float(gap @ gap)) * inv_speed
-        tail[k] = lm_len[k] + after + tail[k + 1]
-    return (
-        np.array([c.u for c in landmarks], dtype=np.int64),
-        np.array([c.v for c in landmarks], dtype=np.int64),
-        np.array([c.t1 for c in landmarks]),
-        np.array([c.t2 for c in landmarks]),
-        lm_len,
-        tail,
-    )
+def constraint_array(constraints) -> np.ndarray:
+    """Constraints as the (m, 7) float array the kernel reads (rows in field order)."""
+    if len(constraints) == 0:
+        return _NO_CONSTRAINTS
+    return np.array(constraints, dtype=float).reshape(-1, N_FIELDS)
 
 
 def sipp(
@@ -218,109 +129,404 @@ def sipp(
     dist: Distances,
     start: int,
     goal: int,
-    constraints: list[Constraint],
+    constraints,
     speed: float = 1.0,
     workspace: Workspace | None = None,
 ) -> Path:
-    """Earliest-arrival path from ``start`` to ``goal`` under ``constraints``.
+    """Earliest-arrival path from ``start`` to ``goal`` under ``constraints``: Constraint
+    records, or the same as a :func:`constraint_array` (what CCBS keeps, to skip the
+    conversion). ``speed`` converts graph lengths to seconds.
 
-    ``speed`` converts graph lengths to seconds."""
+    Positive constraints on different moves must have disjoint windows; of two on the same
+    move with nested windows the inner one implies the outer (one move meets both), so the
+    outer is dropped. Overlapping windows otherwise raise ValueError, since either order
+    (or one shared move) could meet them; CCBS only adds positives that keep to this."""
     ws = workspace or Workspace(graph)
-    vertex_unsafe: dict[int, list[tuple[float, float]]] = {}
-    move_cons: dict[int, list[tuple[float, float]]] = {}
-    landmarks: list[Constraint] = []
-    goal_after = 0.0  # the final arrival at the goal must come no earlier than this (s)
-    for c in constraints:
-        if c.positive and c.u == c.v:
-            if c.u != goal:
-                raise ValueError(f"sipp: a final-arrival constraint names vertex {c.u}, "
-                                 f"not the agent's goal {goal}")  # fmt: skip
-            goal_after = max(goal_after, c.t1)
-        elif c.positive:
-            landmarks.append(c)
-        elif c.u == c.v:
-            vertex_unsafe.setdefault(c.u, []).append((c.t1, c.t2))
-        else:
-            e = c.e if c.e >= 0 else graph.edge_index(c.u, c.v)
-            if e >= 0:  # a constraint on a move the graph does not have forbids nothing
-                move_cons.setdefault(e, []).append((c.t1, c.t2))
-    if len(landmarks) > 1:
-        landmarks = ordered_landmarks(landmarks)
-    inv_speed = 1.0 / speed
+    arr = constraints if isinstance(constraints, np.ndarray) else constraint_array(constraints)
     h_goal = dist.to(goal)
     if not math.isfinite(h_goal[start]):
-        return NO_PATH
-    # vertex safe intervals
-    v_ids = list(vertex_unsafe)
-    v_ptr = [0]
-    v_iv: list[tuple[float, float]] = []
-    max_iv = 1
-    goal_t0 = 0.0  # the goal's last safe interval starts here: no arrival to stay before
-    for v in v_ids:
-        iv = _safe_intervals(_merge(vertex_unsafe[v]), keep_origin=(v == start))
-        v_iv.extend(iv)
-        v_ptr.append(len(v_iv))
-        max_iv = max(max_iv, len(iv))
-        if v == goal:
-            if not iv or iv[-1][1] != INF:
-                return NO_PATH
-            goal_t0 = iv[-1][0]
-    # move constraints by CSR edge index
-    e_ids: list[int] = []
-    e_ptr = [0]
-    e_iv: list[tuple[float, float]] = []
-    for e, iv in move_cons.items():
-        e_ids.append(e)
-        e_iv.extend(_merge(iv))
-        e_ptr.append(len(e_iv))
-    # a positive constraint inside a negative one on the same move cannot be met
-    for c in landmarks:
-        e = c.e if c.e >= 0 else graph.edge_index(c.u, c.v)
-        for t1, t2 in move_cons.get(e, ()):
-            if t1 - EPS <= c.t1 and c.t2 <= t2 + EPS:
-                return NO_PATH
-    # landmarks, in time order, with the heuristic chained through them
-    if landmarks:
-        lm = _landmark_tables(graph, landmarks, h_goal, inv_speed)
-        if lm is None:
-            return NO_PATH
-    else:
-        lm = _NO_LANDMARKS
-    n_lm = len(landmarks)
-    try:
-        if v_ids:
-            ws.v_slot[v_ids] = np.arange(len(v_ids))
-        if e_ids:
-            ws.e_slot[e_ids] = np.arange(len(e_ids))
-        found, verts, times, cost, expanded = _sipp_kernel(
-            graph.indptr,
-            graph.targets,
-            graph.lengths,
-            inv_speed,
-            h_goal,
-            start,
-            goal,
-            ws.v_slot,
-            np.array(v_ptr, dtype=np.int64) if v_ids else _ZERO_PTR,
-            np.array(v_iv, dtype=float) if v_ids else _EMPTY_IV,
-            max_iv,
-            ws.e_slot,
-            np.array(e_ptr, dtype=np.int64) if e_ids else _ZERO_PTR,
-            np.array(e_iv, dtype=float) if e_ids else _EMPTY_IV,
-            *lm,
-            ws.best_table(graph.n_vertices * (max_iv + 1) * (n_lm + 1)),
-            max(goal_t0, goal_after),
-            graph.coords,
-            goal_after,
+        return Path(NO_PATH.vertices, NO_PATH.times, INF, 0)
+    status, r1, r2, found, verts, times, cost, expanded, best = _sipp_array(
+        arr,
+        graph.indptr,
+        graph.targets,
+        graph.lengths,
+        1.0 / speed,
+        h_goal,
+        start,
+        goal,
+        ws.v_slot,
+        ws.e_slot,
+        ws.best,
+        graph.coords,
+    )
+    ws.best = best
+    if status == _BAD_FINAL:
+        raise ValueError(f"sipp: a final-arrival constraint names vertex {int(arr[r1, 1])}, "
+                         f"not the agent's goal {goal}")  # fmt: skip
+    if status == _BAD_STAY:
+        raise ValueError(f"sipp: a stay constraint must be a negative one on a vertex (u == v), "
+                         f"got {Constraint(*arr[r1])}")  # fmt: skip
+    if status == _OVERLAP:
+        a, b = arr[r1], arr[r2]
+        raise ValueError(
+            f"sipp: positive constraints on moves {int(a[1])}->{int(a[2])} [{a[3]}, {a[4]}] "
+            f"and {int(b[1])}->{int(b[2])} [{b[3]}, {b[4]}] have overlapping windows; they "
+            "must be disjoint unless one window of a move lies inside the other"
         )
-    finally:
-        if v_ids:
-            ws.v_slot[v_ids] = -1
-        if e_ids:
-            ws.e_slot[e_ids] = -1
     if not found:
         return Path(NO_PATH.vertices, NO_PATH.times, INF, int(expanded))
     return Path(verts, times, float(cost), int(expanded))
+
+
+_OK, _NO_PATH, _BAD_FINAL, _OVERLAP, _BAD_STAY = 0, 1, 2, 3, 4
+
+
+@njit(cache=True)
+def _find_edge(indptr, targets, u, v):
+    """CSR index of the move u -> v (targets sorted per row), -1 if there is none."""
+    lo = indptr[u]
+    hi = indptr[u + 1]
+    end = hi
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if targets[mid] < v:
+            lo = mid + 1
+        else:
+            hi = mid
+    if lo < end and targets[lo] == v:
+        return lo
+    return -1
+
+
+@njit(cache=True)
+def _by_key_then_time(key, t1):
+    """Order of rows sorted by key, then start time (both stable)."""
+    o1 = np.argsort(t1, kind="mergesort")
+    o2 = np.argsort(key[o1], kind="mergesort")
+    return o1[o2]
+
+
+@njit(cache=True)
+def _interval_tables(keys, t1, t2, slot, start_key, as_safe):
+    """Per distinct key (in sorted order) its merged intervals, or with ``as_safe`` their
+    complement in [0, inf) (a key equal to ``start_key`` keeps the instant [0, 0] when an
+    unsafe interval starts at 0, so the agent may leave its start at once, as in the
+    reference). Writes each key's slot into ``slot``; returns (ids, ptr, intervals, most)."""
+    m = keys.shape[0]
+    order = _by_key_then_time(keys, t1)
+    ids = np.empty(m, dtype=np.int64)
+    ptr = np.zeros(m + 1, dtype=np.int64)
+    out = np.empty((2 * m + 1, 2))
+    n_ids = 0
+    n_out = 0
+    most = 1
+    r = 0
+    while r < m:
+        key = keys[order[r]]
+        first_out = n_out
+        # merge this key's intervals (sorted by start)
+        mstart = n_out
+        while r < m and keys[order[r]] == key:
+            a = t1[order[r]]
+            b = t2[order[r]]
+            if n_out > mstart and a <= out[n_out - 1, 1] + EPS:
+                if b > out[n_out - 1, 1]:
+                    out[n_out - 1, 1] = b
+            else:
+                out[n_out, 0] = a
+                out[n_out, 1] = b
+                n_out += 1
+            r += 1
+        if as_safe:
+            # complement, written over the merged intervals from the front (one safe
+            # interval never runs ahead of the unsafe one it precedes)
+            n_unsafe = n_out - mstart
+            tmp = out[mstart:n_out].copy()
+            n_out = mstart
+            cur = 0.0
+            for q in range(n_unsafe):
+                a = tmp[q, 0]
+                b = tmp[q, 1]
+                if a > cur:
+                    out[n_out, 0] = cur
+                    out[n_out, 1] = a
+                    n_out += 1
+                elif key == start_key and n_out == mstart and cur == 0.0:
+                    out[n_out, 0] = 0.0
+                    out[n_out, 1] = 0.0
+                    n_out += 1
+                cur = max(cur, b)
+            if cur < INF:
+                out[n_out, 0] = cur
+                out[n_out, 1] = INF
+                n_out += 1
+        slot[key] = n_ids
+        ids[n_ids] = key
+        n_ids += 1
+        ptr[n_ids] = n_out
+        most = max(most, n_out - first_out)
+    return ids[:n_ids], ptr[: n_ids + 1], out[:n_out], most
+
+
+@njit(cache=True)
+def _vertex_pieces(ids, ptr, iv, most, sk, sa, sb, slot):
+    """Vertex intervals as the search's states: (entry from, stay until, entry until).
+
+    Without stay constraints a safe interval [s, e] is one state (s, e, e). A stay
+    constraint (A, B) on the vertex forbids visits that arrive before A and are still there
+    at B, so it splits the safe interval holding A: arrivals before A may stay only until B
+    (and until the earliest B of every stay whose A is later), arrivals from A on as long as
+    the interval lasts. Each piece keeps the earliest arrival dominant within it. Vertices
+    with stays but no vertex constraint get [0, inf) to split. Rewrites ``slot``."""
+    ns = sk.shape[0]
+    n0 = ids.shape[0]
+    if ns == 0:
+        out = np.empty((iv.shape[0], 3))
+        out[:, 0] = iv[:, 0]
+        out[:, 1] = iv[:, 1]
+        out[:, 2] = iv[:, 1]
+        return ids, ptr, out, most
+    order = _by_key_then_time(sk, sa)
+    # the vertices: constrained ones first, then those with only stays
+    keys = np.empty(n0 + ns, dtype=np.int64)
+    keys[:n0] = ids
+    n_keys = n0
+    for q in range(ns):
+        x = sk[order[q]]
+        if slot[x] < 0 and (n_keys == n0 or keys[n_keys - 1] != x):
+            keys[n_keys] = x
+            n_keys += 1
+    out = np.empty((iv.shape[0] + n_keys + 2 * ns, 3))
+    new_ptr = np.zeros(n_keys + 1, dtype=np.int64)
+    n_out = 0
+    most = 1
+    base = np.empty((1, 2))
+    base[0, 0] = 0.0
+    base[0, 1] = INF
+    for kk in range(n_keys):
+        x = keys[kk]
+        ivs = iv[ptr[kk] : ptr[kk + 1]] if kk < n0 else base
+        # this vertex's stays, by A, with the suffix minimum of B
+        xa = np.empty(ns)
+        xb = np.empty(ns)
+        m = 0
+        for q in range(ns):
+            r = order[q]
+            if sk[r] == x:
+                xa[m] = sa[r]
+                xb[m] = sb[r] - 2.0 * EPS  # gone before B, beyond the search's slack
+                m += 1
+        suf = np.full(m + 1, INF)
+        for j in range(m - 1, -1, -1):
+            suf[j] = min(xb[j], suf[j + 1])
+        first = n_out
+        for i in range(ivs.shape[0]):
+            s = ivs[i, 0]
+            e = ivs[i, 1]
+            lo = s
+            j = 0
+            while j < m and xa[j] <= s:
+                j += 1  # arrivals here are all at or after A: not bound by it
+            while j < m and xa[j] < e:
+                a = xa[j]
+                end = min(e, suf[j])
+                if end >= lo:
+                    out[n_out, 0] = lo
+                    out[n_out, 1] = end
+                    out[n_out, 2] = min(a, end)
+                    n_out += 1
+                lo = a
+                while j < m and xa[j] == a:
+                    j += 1
+            end = min(e, suf[j])
+            if end >= lo:
+                out[n_out, 0] = lo
+                out[n_out, 1] = end
+                out[n_out, 2] = end
+                n_out += 1
+        slot[x] = kk
+        new_ptr[kk + 1] = n_out
+        most = max(most, n_out - first)
+    return keys[:n_keys], new_ptr, out[:n_out], most
+
+
+@njit(cache=True)
+def _sipp_array(C, indptr, targets, lengths, inv_speed, h_goal, start, goal,
+                v_slot, e_slot, best, coords):  # fmt: skip
+    """Sort the constraint rows into the kernel's tables (vertex safe intervals, move
+    intervals, landmarks), search, and reset the workspace. Returns (status, row, row,
+    found, vertices, times, cost, expanded, best); status names a bad input's rows."""
+    m = C.shape[0]
+    no = np.zeros(0, np.int64)
+    nof = np.zeros(0)
+    vk = np.empty(m, dtype=np.int64)
+    vt1 = np.empty(m)
+    vt2 = np.empty(m)
+    ek = np.empty(m, dtype=np.int64)
+    et1 = np.empty(m)
+    et2 = np.empty(m)
+    lm_rows = np.empty(m, dtype=np.int64)
+    sk = np.empty(m, dtype=np.int64)
+    sa = np.empty(m)
+    sb = np.empty(m)
+    nv = 0
+    ne = 0
+    nl = 0
+    ns = 0
+    goal_after = 0.0  # the final arrival at the goal must come no earlier than this (s)
+    for r in range(m):
+        u = int(C[r, 1])
+        v = int(C[r, 2])
+        positive = C[r, 5] != 0.0
+        if C[r, 7] != 0.0:
+            if u != v or positive:
+                return _BAD_STAY, r, -1, False, no, nof, INF, 0, best
+            if C[r, 4] == INF:
+                # never leaving: only at the goal, where it is a bound on the final arrival
+                if u == goal:
+                    goal_after = max(goal_after, C[r, 3])
+            else:
+                sk[ns] = u
+                sa[ns] = C[r, 3]
+                sb[ns] = C[r, 4]
+                ns += 1
+        elif positive and u == v:
+            if u != goal:
+                return _BAD_FINAL, r, -1, False, no, nof, INF, 0, best
+            goal_after = max(goal_after, C[r, 3])
+        elif positive:
+            lm_rows[nl] = r
+            nl += 1
+        elif u == v:
+            vk[nv] = u
+            vt1[nv] = C[r, 3]
+            vt2[nv] = C[r, 4]
+            nv += 1
+        else:
+            e = int(C[r, 6])
+            if e < 0:
+                e = _find_edge(indptr, targets, u, v)
+            if e >= 0:  # a constraint on a move the graph does not have forbids nothing
+                ek[ne] = e
+                et1[ne] = C[r, 3]
+                et2[ne] = C[r, 4]
+                ne += 1
+    # landmarks by window; of two nested windows on one move keep the inner one
+    lm_t1 = np.empty(nl)
+    lm_t2 = np.empty(nl)
+    lm_u = np.empty(nl, dtype=np.int64)
+    lm_v = np.empty(nl, dtype=np.int64)
+    lm_e = np.empty(nl, dtype=np.int64)
+    lm_row = np.empty(nl, dtype=np.int64)
+    n_lm = 0
+    if nl > 0:
+        rows = lm_rows[:nl]
+        o1 = np.argsort(C[rows, 4], kind="mergesort")
+        o2 = np.argsort(C[rows[o1], 3], kind="mergesort")
+        for q in range(nl):
+            r = rows[o1[o2[q]]]
+            u = int(C[r, 1])
+            v = int(C[r, 2])
+            t1 = C[r, 3]
+            t2 = C[r, 4]
+            placed = False
+            for k in range(n_lm):
+                if max(lm_t1[k], t1) > min(lm_t2[k], t2) + EPS:
+                    continue
+                same = lm_u[k] == u and lm_v[k] == v
+                if same and t1 - EPS <= lm_t1[k] and lm_t2[k] <= t2 + EPS:
+                    placed = True  # the new window contains k's: implied
+                    break
+                if same and lm_t1[k] - EPS <= t1 and t2 <= lm_t2[k] + EPS:
+                    lm_t1[k] = t1  # k's window contains the new one: k is implied
+                    lm_t2[k] = t2
+                    lm_row[k] = r
+                    placed = True
+                    break
+                return _OVERLAP, lm_row[k], r, False, no, nof, INF, 0, best
+            if not placed:
+                e = int(C[r, 6])
+                if e < 0:
+                    e = _find_edge(indptr, targets, u, v)
+                if e < 0:
+                    return _NO_PATH, -1, -1, False, no, nof, INF, 0, best
+                lm_u[n_lm] = u
+                lm_v[n_lm] = v
+                lm_t1[n_lm] = t1
+                lm_t2[n_lm] = t2
+                lm_e[n_lm] = e
+                lm_row[n_lm] = r
+                n_lm += 1
+        if n_lm > 1:  # a replaced window may start later than the next one
+            o = np.argsort(lm_t1[:n_lm], kind="mergesort")
+            lm_u[:n_lm] = lm_u[o]
+            lm_v[:n_lm] = lm_v[o]
+            lm_t1[:n_lm] = lm_t1[o]
+            lm_t2[:n_lm] = lm_t2[o]
+            lm_e[:n_lm] = lm_e[o]
+    lm_u = lm_u[:n_lm]
+    lm_v = lm_v[:n_lm]
+    lm_t1 = lm_t1[:n_lm]
+    lm_t2 = lm_t2[:n_lm]
+    # vertex safe intervals and move intervals, by slot
+    v_ids, v_ptr, v_iv2, max_iv = _interval_tables(vk[:nv], vt1[:nv], vt2[:nv], v_slot, start,
+                                                   True)  # fmt: skip
+    v_ids, v_ptr, v_iv, max_iv = _vertex_pieces(v_ids, v_ptr, v_iv2, max_iv, sk[:ns], sa[:ns],
+                                                sb[:ns], v_slot)  # fmt: skip
+    e_ids, e_ptr, e_iv, _ = _interval_tables(ek[:ne], et1[:ne], et2[:ne], e_slot, -1, False)
+    status = _OK
+    goal_t0 = 0.0  # the goal's last safe interval starts here: no arrival to stay before
+    gs = v_slot[goal]
+    if gs >= 0:
+        a = v_ptr[gs]
+        b = v_ptr[gs + 1]
+        if b == a or v_iv[b - 1, 1] != INF:
+            status = _NO_PATH
+        else:
+            goal_t0 = v_iv[b - 1, 0]
+    # a positive constraint inside a negative one on the same move cannot be met
+    for k in range(n_lm):
+        s = e_slot[lm_e[k]]
+        if s >= 0:
+            for q in range(e_ptr[s], e_ptr[s + 1]):
+                if e_iv[q, 0] - EPS <= lm_t1[k] and lm_t2[k] <= e_iv[q, 1] + EPS:
+                    status = _NO_PATH
+    # landmark move times and the heuristic chained through them: straight-line distance
+    # between landmarks (moves are straight segments, so it is admissible), the exact
+    # distance to the goal after the last one
+    lm_len = np.zeros(n_lm)
+    tail = np.zeros(n_lm + 1)
+    for k in range(n_lm - 1, -1, -1):
+        lm_len[k] = lengths[lm_e[k]] * inv_speed
+        if k == n_lm - 1:
+            after = h_goal[lm_v[k]] * inv_speed
+        else:
+            dx = coords[lm_u[k + 1], 0] - coords[lm_v[k], 0]
+            dy = coords[lm_u[k + 1], 1] - coords[lm_v[k], 1]
+            dz = coords[lm_u[k + 1], 2] - coords[lm_v[k], 2]
+            after = math.sqrt(dx * dx + dy * dy + dz * dz) * inv_speed
+        tail[k] = lm_len[k] + after + tail[k + 1]
+    found = False
+    verts = no
+    times = nof
+    cost = INF
+    expanded = 0
+    if status == _OK:
+        need = (indptr.shape[0] - 1) * (max_iv + 1) * (n_lm + 1)
+        if best.shape[0] < need:
+            best = np.full(need, -1, dtype=np.int64)
+        found, verts, times, cost, expanded = _sipp_kernel(
+            indptr, targets, lengths, inv_speed, h_goal, start, goal,
+            v_slot, v_ptr, v_iv, max_iv, e_slot, e_ptr, e_iv,
+            lm_u, lm_v, lm_t1, lm_t2, lm_len, tail, best, max(goal_t0, goal_after), coords,
+            goal_after,
+        )  # fmt: skip
+    for q in range(v_ids.shape[0]):
+        v_slot[v_ids[q]] = -1
+    for q in range(e_ids.shape[0]):
+        e_slot[e_ids[q]] = -1
+    return status, -1, -1, found, verts, times, cost, expanded, best
 
 
 @njit(cache=True)
@@ -455,10 +661,12 @@ def _search(
                     if ws_ >= 0:
                         a_w = v_iv[iv_a + k, 0]
                         b_w = v_iv[iv_a + k, 1]
+                        h_w = v_iv[iv_a + k, 2]
                     else:
                         a_w = 0.0
                         b_w = INF
-                    if b_w < arrive:
+                        h_w = INF
+                    if h_w < arrive:
                         continue
                     if a_w > arrive:
                         arrive = a_w
@@ -474,7 +682,7 @@ def _search(
                     arrive = dep + c
                     if dep > v_end + EPS:
                         break
-                    if arrive > b_w + EPS:
+                    if arrive > h_w + EPS:
                         continue
                     if new_layer < n_lm and arrive > lm_t2[new_layer]:
                         continue  # too late to start the next landmark's move

@@ -114,8 +114,9 @@ def _counterexample(data: Path, branching: str, ds: bool):
 
 
 @pytest.mark.parametrize("ds", [False, True])
-def test_delta_br_beats_the_reference_on_the_counterexample(ccbs_data, ds):
-    roadmap, res = _counterexample(ccbs_data, "delta", ds)
+@pytest.mark.parametrize("branching", ["stay", "delta"])
+def test_sound_branching_beats_the_reference_on_the_counterexample(ccbs_data, branching, ds):
+    roadmap, res = _counterexample(ccbs_data, branching, ds)
     assert res.solved
     assert res.sum_of_costs < 10.70710703 - 1e-3
     assert res.sum_of_costs == pytest.approx(9.0, abs=1e-6)  # Combrink et al.'s optimum
@@ -144,7 +145,7 @@ def grid_problems(draw):
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(grid_problems(), st.sampled_from(["delta", "reference"]))
+@given(grid_problems(), st.sampled_from(["stay", "delta", "reference"]))
 def test_every_returned_plan_is_valid(problem, branching):
     grid, starts, goals, k = problem
     if len(starts) < 2:
@@ -164,6 +165,26 @@ def test_every_returned_plan_is_valid(problem, branching):
         report = validate(res.plan, grid)
         assert report.ok, report.first.message
         assert res.sum_of_costs == pytest.approx(res.plan.sum_of_costs)
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(grid_problems(), st.booleans())
+def test_both_sound_branching_rules_find_the_same_optimum(problem, ds):
+    grid, starts, goals, k = problem
+    if len(starts) < 2:
+        return
+    costs = []
+    for branching in ("stay", "delta"):
+        cfg = CCBSConfig(branching=branching, use_disjoint_splitting=ds, time_limit=5.0)
+        try:
+            res = ccbs(grid, starts, goals, connectedness=k, config=cfg)
+        except ValueError as e:
+            assert "unreachable" in str(e)
+            return
+        if not res.solved:
+            return
+        costs.append(res.sum_of_costs)
+    assert costs[0] == pytest.approx(costs[1], abs=1e-6)
 
 
 def test_results_are_deterministic():

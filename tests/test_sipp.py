@@ -93,3 +93,38 @@ def test_overlapping_landmarks_on_different_moves_are_refused(grid3):
     cons = [Constraint(0, 0, 1, 0.0, 5.0, True), Constraint(0, 1, 2, 1.0, 3.0, True)]
     with pytest.raises(ValueError, match="overlapping windows"):
         _run(grid3, 0, 2, cons)
+
+
+@pytest.fixture(scope="module")
+def row3():
+    g = build_graph(Grid(np.zeros((1, 3), dtype=bool)), 2)
+    return g, Distances(g)
+
+
+def test_stay_constraint_makes_the_agent_come_later(row3):
+    # 1 -> 2 is closed until 3 s, so the agent waits at 1; a stay (2.0, 2.5) at 1 forbids
+    # arriving there before 2 s and still being there at 2.5 s: it arrives at 1 at 2 s
+    cons = [Constraint(0, 1, 2, 0.0, 3.0), Constraint(0, 1, 1, 2.0, 2.5, stay=True)]
+    verts, times, cost = _run(row3, 0, 2, cons)
+    arrival_at_1 = times[verts.index(1)]
+    assert arrival_at_1 >= 2.0 - 1e-9 and cost == 4.0
+
+
+def test_stay_constraint_lets_the_agent_leave_before_its_end(row3):
+    # at the start since t = 0 and 0 -> 1 closed until 2 s: a stay (1.0, 2.5) is met by
+    # leaving at 2 s; a stay (1.0, 1.5) cannot be met (there is no other way out)
+    closed = Constraint(0, 0, 1, 0.0, 2.0)
+    verts, times, cost = _run(row3, 0, 2, [closed, Constraint(0, 0, 0, 1.0, 2.5, stay=True)])
+    assert cost == 4.0 and times[verts.index(1)] == 3.0
+    assert _run(row3, 0, 2, [closed, Constraint(0, 0, 0, 1.0, 1.5, stay=True)])[2] == INF
+    # leaving exactly at the stay's end is still being there: not allowed
+    assert _run(row3, 0, 2, [closed, Constraint(0, 0, 0, 1.0, 2.0, stay=True)])[2] == INF
+
+
+def test_stay_constraint_without_end(row3):
+    # at the goal it bounds the final arrival; elsewhere no visit lasts forever anyway
+    verts, times, cost = _run(row3, 0, 2, [Constraint(0, 2, 2, 5.0, INF, stay=True)])
+    assert cost == 5.0
+    assert _run(row3, 0, 2, [Constraint(0, 1, 1, 5.0, INF, stay=True)])[2] == 2.0
+    with pytest.raises(ValueError, match="stay constraint"):
+        _run(row3, 0, 2, [Constraint(0, 0, 1, 1.0, 2.0, stay=True)])
