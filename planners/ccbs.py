@@ -51,8 +51,8 @@ from typing import Literal
 
 import numpy as np
 
-from planners.conflicts import action, first_conflict, unsafe_end, vertex_window
-from planners.geometry import EPS, INF, Shape, first_conflicts_with, pair_extent
+from planners.conflicts import action, first_conflict
+from planners.geometry import EPS, INF, Shape, conflict_geometry, first_conflicts_with, pair_extent
 from planners.graph import Graph, Grid, Roadmap, build_graph
 from planners.plan import Plan
 from planners.sipp import (
@@ -142,7 +142,7 @@ class CCBSResult:
         return float(max(p.cost for p in self.paths)) if self.paths else math.nan
 
 
-@dataclass
+@dataclass(slots=True)
 class _Conflict:
     a1: int
     a2: int
@@ -171,6 +171,9 @@ class _Node:
     conflicts: list[_Conflict] = field(default_factory=list)
     h: float = 0.0
     n_cons: int = 0
+    #: new conflicts not yet classified (cardinal mode classifies them when the node is
+    #: first popped, so nodes the search never reaches cost no re-planning)
+    pending: list[_Conflict] = field(default_factory=list)
 
 
 class _Problem:
@@ -250,20 +253,28 @@ class CCBS:
 
     def _negatives(self, paths: list[Path], c: _Conflict) -> tuple:
         if c.neg is None:
+            pa, pb = paths[c.a1], paths[c.a2]
+            R, H = self.p.extent[c.a1][c.a2]
+            geo = conflict_geometry(pa.pos, pa.times, c.i1, pb.pos, pb.times, c.i2, R, H)
             c.neg = (
-                tuple(self._constraints_for(paths, c, True)),
-                tuple(self._constraints_for(paths, c, False)),
+                tuple(self._constraints_for(paths, c, True, geo)),
+                tuple(self._constraints_for(paths, c, False, geo)),
             )
             c.neg_arr = (constraint_array(c.neg[0]), constraint_array(c.neg[1]))
         return c.neg
 
-    def _constraints_for(self, paths: list[Path], c: _Conflict, first: bool) -> list[Constraint]:
-        """The negative constraint(s) for one side of a conflict."""
+    def _constraints_for(
+        self, paths: list[Path], c: _Conflict, first: bool, geo: tuple
+    ) -> list[Constraint]:
+        """The negative constraint(s) for one side of a conflict; ``geo`` is its
+        :func:`~planners.geometry.conflict_geometry`."""
         me, other = (c.a1, c.a2) if first else (c.a2, c.a1)
         i_me, i_other = (c.i1, c.i2) if first else (c.i2, c.i1)
-        act_me = self._act(paths, me, i_me)
-        act_ot = self._act(paths, other, i_other)
-        R, H = self.p.extent[me][other]
+        end_me = geo[0] if first else geo[1]
+        if math.isnan(end_me):
+            raise AssertionError("a conflict between actions that do not collide")
+        act_me = _times(paths[me].times, i_me)
+        act_ot = _times(paths[other].times, i_other)
         vm = paths[me].vertices
         vo = paths[other].vertices
         u_me = int(vm[i_me])
@@ -272,9 +283,8 @@ class CCBS:
         ot_waits = vo[i_other] == vo[min(i_other + 1, len(vo) - 1)]
         g = self.p.graphs[me]
         if self.cfg.branching != "reference" and me_waits != ot_waits:
-            mover = act_ot if me_waits else act_me
             waiter = act_me if me_waits else act_ot
-            cs, ce = vertex_window(mover, waiter[0], R, H)
+            cs, ce = geo[2], geo[3]
             if self.cfg.branching == "stay":
                 # the mover keeps the reference's constraint (no start while it would still
                 # hit the wait as it is); the waiter may not arrive before the mover has
@@ -282,20 +292,18 @@ class CCBS:
                 # its final arrival comes after the mover has passed). Every plan breaking
                 # both collides, so the split is sound.
                 if me_waits:
-                    return [Constraint(me, u_me, u_me, ce, waiter[3], stay=True)]
+                    return [Constraint(me, u_me, u_me, ce, waiter[1], stay=True)]
                 e = g.edge_index(u_me, v_me)
-                return [
-                    Constraint(me, u_me, v_me, act_me[2], unsafe_end(act_me, act_ot, R, H), e=e)
-                ]
-            if waiter[3] == INF and waiter[2] <= cs - EPS:
+                return [Constraint(me, u_me, v_me, act_me[0], end_me, e=e)]
+            if waiter[1] == INF and waiter[0] <= cs - EPS:
                 # the waiter is parked at its goal since before the mover comes by: either
                 # it stays parked from cs on (then the move collides for every later start:
                 # forbid it from now on) or its final arrival is at cs or later
                 if me_waits:
                     return [Constraint(me, u_me, u_me, cs, INF, True)]
                 e = g.edge_index(u_me, v_me)
-                return [Constraint(me, u_me, v_me, act_me[2], INF, e=e)]
-            delta = min(self.cfg.gamma * (ce - cs), waiter[3] - cs)
+                return [Constraint(me, u_me, v_me, act_me[0], INF, e=e)]
+            delta = min(self.cfg.gamma * (ce - cs), waiter[1] - cs)
             if me_waits:
                 cons = [Constraint(me, u_me, u_me, cs + delta, ce)]
                 a = int(g.indptr[u_me])
@@ -305,10 +313,10 @@ class CCBS:
                 )
                 return cons
             e = g.edge_index(u_me, v_me)
-            return [Constraint(me, u_me, v_me, act_me[2], act_me[2] + delta, e=e)]
-        end = unsafe_end(act_me, act_ot, R, H)
+            return [Constraint(me, u_me, v_me, act_me[0], act_me[0] + delta, e=e)]
+        end = end_me
         e = -1 if me_waits else g.edge_index(u_me, v_me)
-        return [Constraint(me, u_me, v_me, act_me[2], end, e=e)]
+        return [Constraint(me, u_me, v_me, act_me[0], end, e=e)]
 
     def _classify(self, node: _Node, c: _Conflict) -> bool:
         """Set the conflict's kind and overcost in the context of ``node``; False when
@@ -370,14 +378,31 @@ class CCBS:
         res = linprog(np.ones(len(agents)), A_ub=a_ub, b_ub=b_ub, bounds=(0, None))
         return float(res.fun) * (1.0 - 1e-9) if res.success else 0.0
 
-    def _new_conflicts(self, node: _Node, changed: int) -> bool:
-        """Recompute conflicts of ``changed`` in ``node`` (others are inherited)."""
+    @staticmethod
+    def _packed(paths: list[Path]) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
+        """All paths' node positions and times stacked, with per-agent counts and offsets."""
+        lengths = [len(x.times) for x in paths]
+        offsets = list(itertools.accumulate(lengths, initial=0))
+        pos = np.concatenate([x.pos for x in paths])  # every path has pos (see _plan)
+        times = np.concatenate([x.times for x in paths])
+        return pos, times, np.array(lengths, dtype=np.int64), offsets
+
+    def _new_conflicts(self, node: _Node, changed: int, parent_packed=None) -> bool:
+        """Recompute conflicts of ``changed`` in ``node`` (others are inherited).
+        ``parent_packed``: :meth:`_packed` of the parent's paths, to splice the new path in."""
         kept = [c for c in node.conflicts if c.a1 != changed and c.a2 != changed]
         fresh = []
         paths = node.paths
-        pos = np.concatenate([x.pos for x in paths])  # every path has pos (see _plan)
-        times = np.concatenate([x.times for x in paths])
-        counts = np.array([len(x.times) for x in paths], dtype=np.int64)
+        if parent_packed is None:
+            pos, times, counts, _ = self._packed(paths)
+        else:
+            p_pos, p_times, p_counts, off = parent_packed
+            a, b = off[changed], off[changed + 1]
+            new = paths[changed]
+            pos = np.concatenate((p_pos[:a], new.pos, p_pos[b:]))
+            times = np.concatenate((p_times[:a], new.times, p_times[b:]))
+            counts = p_counts.copy()
+            counts[changed] = len(new.times)
         i_lo, i_hi = first_conflicts_with(
             changed, pos, times, counts, self.p.extent_r[changed], self.p.extent_h[changed]
         )
@@ -385,11 +410,21 @@ class CCBS:
             a, b = (other, changed) if other < changed else (changed, other)
             ia, ib = int(i_lo[other]), int(i_hi[other])
             t = min(float(paths[a].times[ia]), float(paths[b].times[ib]))
-            c = _Conflict(a, b, ia, ib, t)
-            if self.cfg.use_cardinal and not self._classify(node, c):
-                return False
-            fresh.append(c)
+            fresh.append(_Conflict(a, b, ia, ib, t))
         node.conflicts = kept + fresh
+        if self.cfg.use_cardinal:
+            node.pending = fresh
+        return True
+
+    def _settle(self, node: _Node) -> bool:
+        """Classify the node's pending conflicts and set its heuristic; False when some
+        conflict has no re-plan on either side (no solution below the node)."""
+        for c in node.pending:
+            if not self._classify(node, c):
+                return False
+        node.pending = []
+        # both bounds hold (each matches disjoint cardinal conflicts): keep the larger
+        node.h = max(node.h, self._heuristic(node.conflicts))
         return True
 
     # ------------------------------------------------------------ high level
@@ -425,12 +460,12 @@ class CCBS:
         counter = itertools.count()
         open_heap: list = []
 
-        def push(node: _Node) -> None:
+        def push(node: _Node, new: bool = True) -> None:
             heapq.heappush(
                 open_heap,
                 (node.cost + node.h, len(node.conflicts), -node.n_cons, -next(counter), node),
             )
-            self.stats.hl_generated += 1
+            self.stats.hl_generated += new
 
         push(root)
         while open_heap:
@@ -440,7 +475,13 @@ class CCBS:
             if self.cfg.node_limit is not None and self.stats.hl_expanded >= self.cfg.node_limit:
                 self.stats.runtime_s = time.perf_counter() - t0
                 return CCBSResult("node_limit", None, None, self.stats)
-            *_, node = heapq.heappop(open_heap)
+            f, *_, node = heapq.heappop(open_heap)
+            if node.pending:
+                if not self._settle(node):
+                    continue
+                if node.cost + node.h > f:
+                    push(node, False)  # its heuristic rose: back in line
+                    continue
             if not node.conflicts:
                 self.stats.runtime_s = time.perf_counter() - t0
                 plan = self._to_plan(node.paths)
@@ -477,6 +518,7 @@ class CCBS:
                 x = neg[0][0]
                 positives[1] = x.as_positive()
         children = []
+        packed = None
         for side in (0, 1):
             agent = agents[side]
             base = node.cons[agent]
@@ -516,9 +558,15 @@ class CCBS:
                 0.0,
                 node.n_cons + n_new,
             )
-            if not self._new_conflicts(child, agent):
-                continue
-            child.h = self._heuristic(child.conflicts)
+            if packed is None:
+                packed = self._packed(paths)
+            self._new_conflicts(child, agent, packed)
+            # until its new conflicts are classified, the parent's bound holds for the
+            # child: its cost, plus the heuristic of the conflicts it inherits
+            inherited = [x for x in child.conflicts if x.a1 != agent and x.a2 != agent]
+            child.h = (
+                self._heuristic(inherited) if child.pending else self._heuristic(child.conflicts)
+            )
             children.append(child)
         return children
 
@@ -528,6 +576,13 @@ class CCBS:
             pos = self.p.graphs[a].coords[path.vertices]
             wps.append(np.column_stack([path.times, pos]))
         return Plan(tuple(self.p.names), tuple(wps), tuple(self.p.shapes))
+
+
+def _times(times: np.ndarray, i: int) -> tuple[float, float]:
+    """(start, end) time of action i of a path (the last one, parked, ends at inf)."""
+    if i == len(times) - 1:
+        return float(times[i]), INF
+    return float(times[i]), float(times[i + 1])
 
 
 def _add_landmark(cons: tuple[Constraint, ...], new: Constraint) -> tuple[Constraint, ...]:

@@ -438,6 +438,46 @@ def first_conflicts_with(a, pos, times, counts, R, H):
     return i_lo, i_hi
 
 
+@njit(cache=True)
+def _action_of(p, t, i):
+    """(start, end, start time, duration) of action i of a path (the last: parked)."""
+    if i == t.shape[0] - 1:
+        return p[i], p[i], t[i], INF
+    return p[i], p[i + 1], t[i], t[i + 1] - t[i]
+
+
+@njit(cache=True)
+def conflict_geometry(pa, ta, ia, pb, tb, ib, R, H):
+    """The numbers both sides' constraints need for the conflict of action ia of path a
+    with action ib of path b: (end_a, end_b, cs, ce). end_a is the end of the interval of
+    start times of a's action (kept at its duration) that collide with b's action at its
+    own time, end_b the same for b; nan where they do not collide. When exactly one of the
+    actions is a wait, [cs, ce] is when the other (moving) one is within reach of the
+    waiting agent's position; nan otherwise."""
+    a0, a1, sa, da = _action_of(pa, ta, ia)
+    b0, b1, sb, db = _action_of(pb, tb, ib)
+    lo, hi = offset_interval(a0, a1, da, b0, b1, db, R, H)
+    end_a = sb + hi
+    lo2, hi2 = offset_interval(b0, b1, db, a0, a1, da, R, H)
+    end_b = sa + hi2
+    a_waits = a0[0] == a1[0] and a0[1] == a1[1] and a0[2] == a1[2]
+    b_waits = b0[0] == b1[0] and b0[1] == b1[1] and b0[2] == b1[2]
+    cs = math.nan
+    ce = math.nan
+    if a_waits != b_waits:
+        if a_waits:
+            m0, m1, s, d, q = b0, b1, sb, db, a0
+        else:
+            m0, m1, s, d, q = a0, a1, sa, da, b0
+        vx = (m1[0] - m0[0]) / d
+        vy = (m1[1] - m0[1]) / d
+        vz = (m1[2] - m0[2]) / d
+        t_in, t_out = static_window(m0[0], m0[1], m0[2], vx, vy, vz, d, q[0], q[1], q[2], R, H)
+        cs = s + t_in
+        ce = s + t_out
+    return end_a, end_b, cs, ce
+
+
 # ------------------------------------------------------------ obstacle tests
 @njit(cache=True)
 def _seg_seg_dist2(p0x, p0y, p1x, p1y, q0x, q0y, q1x, q1y):
