@@ -387,25 +387,60 @@ class CCBS:
         times = np.concatenate([x.times for x in paths])
         return pos, times, np.array(lengths, dtype=np.int64), offsets
 
-    def _new_conflicts(self, node: _Node, changed: int, parent_packed=None) -> bool:
-        """Recompute conflicts of ``changed`` in ``node`` (others are inherited).
-        ``parent_packed``: :meth:`_packed` of the parent's paths, to splice the new path in."""
-        kept = [c for c in node.conflicts if c.a1 != changed and c.a2 != changed]
-        fresh = []
+    def _new_conflicts(
+        self, node: _Node, changed: int, parent_packed=None, old: Path | None = None
+    ) -> bool:
+        """Recompute conflicts of ``changed`` in ``node`` (others are inherited from the
+        parent, whose conflicts ``node.conflicts`` still are). ``parent_packed``:
+        :meth:`_packed` of the parent's paths, to splice the new path in; ``old``: the
+        agent's path in the parent. Where the new path repeats the old one, the parent's
+        conflicts there still hold and the prefix needs no new test."""
         paths = node.paths
+        new = paths[changed]
+        skip = -INF
+        shared = -1  # actions 0 .. shared - 1 of the new path are the old path's
+        if old is not None:
+            m = min(len(old.times), len(new.times))
+            same = (old.vertices[:m] == new.vertices[:m]) & (old.times[:m] == new.times[:m])
+            d = m if same.all() else int(np.argmin(same))
+            shared = d - 1
+            skip = float(new.times[d - 1]) if d >= 1 else -INF
+        kept = []
+        prior: dict[int, tuple[int, int]] = {}
+        for c in node.conflicts:
+            if c.a1 == changed:
+                if c.i1 < shared:
+                    prior[c.a2] = (c.i1, c.i2)
+            elif c.a2 == changed:
+                if c.i2 < shared:
+                    prior[c.a1] = (c.i1, c.i2)
+            else:
+                kept.append(c)
+        walk = np.ones(self.p.n, dtype=np.bool_)
+        for other in prior:
+            walk[other] = False
+        fresh = []
         if parent_packed is None:
             pos, times, counts, _ = self._packed(paths)
         else:
             p_pos, p_times, p_counts, off = parent_packed
             a, b = off[changed], off[changed + 1]
-            new = paths[changed]
             pos = np.concatenate((p_pos[:a], new.pos, p_pos[b:]))
             times = np.concatenate((p_times[:a], new.times, p_times[b:]))
             counts = p_counts.copy()
             counts[changed] = len(new.times)
         i_lo, i_hi = first_conflicts_with(
-            changed, pos, times, counts, self.p.extent_r[changed], self.p.extent_h[changed]
+            changed,
+            pos,
+            times,
+            counts,
+            self.p.extent_r[changed],
+            self.p.extent_h[changed],
+            walk,
+            skip,
         )
+        for other, (ia, ib) in prior.items():
+            i_lo[other], i_hi[other] = ia, ib
         for other in np.flatnonzero(i_lo >= 0).tolist():
             a, b = (other, changed) if other < changed else (changed, other)
             ia, ib = int(i_lo[other]), int(i_hi[other])
@@ -560,7 +595,7 @@ class CCBS:
             )
             if packed is None:
                 packed = self._packed(paths)
-            self._new_conflicts(child, agent, packed)
+            self._new_conflicts(child, agent, packed, paths[agent])
             # until its new conflicts are classified, the parent's bound holds for the
             # child: its cost, plus the heuristic of the conflicts it inherits
             inherited = [x for x in child.conflicts if x.a1 != agent and x.a2 != agent]

@@ -337,6 +337,13 @@ def first_conflict(pa, ta, pb, tb, R, H):
     """Earliest pair of colliding actions (ia, ib) of paths a and b, or (-1, -1).
 
     pa, pb: (K, 3) node positions; ta, tb: (K,) node times."""
+    return _first_conflict_after(pa, ta, pb, tb, R, H, -INF, -INF)
+
+
+@njit(cache=True)
+def _first_conflict_after(pa, ta, pb, tb, R, H, skip_a, skip_b):
+    """:func:`first_conflict`, not testing actions of a that end by ``skip_a`` or actions
+    of b that end by ``skip_b`` (a prefix already known to be free of conflicts)."""
     ka = pa.shape[0]
     kb = pb.shape[0]
     i = 0
@@ -363,7 +370,7 @@ def first_conflict(pa, ta, pb, tb, R, H):
             for k in range(3):
                 b1[k] = pb[j + 1, k]
         # overlap of the time windows with positive length, then a cheap distance bound
-        if min(ea, eb) - max(sa, sb) > EPS:
+        if min(ea, eb) - max(sa, sb) > EPS and ea > skip_a and eb > skip_b:
             lim = R
             if not ia_last:
                 lim += math.sqrt(
@@ -394,11 +401,13 @@ def first_conflict(pa, ta, pb, tb, R, H):
 
 
 @njit(cache=True)
-def first_conflicts_with(a, pos, times, counts, R, H):
+def first_conflicts_with(a, pos, times, counts, R, H, walk, skip):
     """:func:`first_conflict` of agent ``a``'s path against every other agent's, in one
     call: the paths are packed, agent k's nodes being the next counts[k] rows of ``pos``
     (N, 3) and ``times`` (N,); R[k], H[k] are the pair's collision extents. Pairs whose
-    paths' bounding boxes stay apart (paths last forever, so that is exact) are skipped.
+    paths' bounding boxes stay apart (paths last forever, so that is exact) are skipped,
+    as are agents k with walk[k] False; a's actions that end by ``skip`` are not tested
+    (a prefix of a's path known to be free of conflicts; -inf tests all).
 
     Returns (i_lo, i_hi) arrays over agents: the colliding action indices of the pair
     (min(a, k), max(a, k)) in that order, or -1 where the pair does not collide."""
@@ -419,7 +428,7 @@ def first_conflicts_with(a, pos, times, counts, R, H):
     i_hi = np.full(n, -1, dtype=np.int64)
     sa, ea = offsets[a], offsets[a + 1]
     for k in range(n):
-        if k == a:
+        if k == a or not walk[k]:
             continue
         apart = False
         for d in range(3):
@@ -430,9 +439,13 @@ def first_conflicts_with(a, pos, times, counts, R, H):
             continue
         sk, ek = offsets[k], offsets[k + 1]
         if k < a:
-            x, y = first_conflict(pos[sk:ek], times[sk:ek], pos[sa:ea], times[sa:ea], R[k], H[k])
+            x, y = _first_conflict_after(
+                pos[sk:ek], times[sk:ek], pos[sa:ea], times[sa:ea], R[k], H[k], -INF, skip
+            )
         else:
-            x, y = first_conflict(pos[sa:ea], times[sa:ea], pos[sk:ek], times[sk:ek], R[k], H[k])
+            x, y = _first_conflict_after(
+                pos[sa:ea], times[sa:ea], pos[sk:ek], times[sk:ek], R[k], H[k], skip, -INF
+            )
         i_lo[k] = x
         i_hi[k] = y
     return i_lo, i_hi
