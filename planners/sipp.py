@@ -19,6 +19,11 @@ A state is (vertex, safe interval piece, landmarks met); the earliest arrival do
 heuristic is the exact travel time to the goal (a reverse Dijkstra, cached per target)
 chained through the remaining landmarks. The goal must be reached in its last, unbounded
 safe interval, after which the agent stays there.
+
+OPEN is ordered by f, then larger g, with both on a 1e-8 s grid: on grids with diagonal
+moves many paths cost the same but their sums differ in the last bits, and breaking those
+ties on rounding noise cost the high level 5-30x more nodes (the reference compares with
+an epsilon too). The rounding can return a path at most 1e-8 s longer than the optimum.
 """
 
 from __future__ import annotations
@@ -530,6 +535,13 @@ def _sipp_array(C, indptr, targets, lengths, inv_speed, h_goal, start, goal,
 
 
 @njit(cache=True)
+def _q(x):
+    """A time on a grid of 1e-8 s, so that sums of the same moves in another order tie
+    (as the reference's comparisons with its epsilon do)."""
+    return np.floor(x * 1e8 + 0.5)
+
+
+@njit(cache=True)
 def _h(v, g, layer, n_lm, h_goal, inv_speed, lm_u, coords, lm_t1, tail, goal_t0):
     """(f, f_raw): f is the admissible arrival bound (travel time, landmark windows and
     the start of the goal's last safe interval); f_raw ignores the windows and breaks
@@ -621,13 +633,11 @@ def _search(
     node_key[0] = (start * n_slots + slot0) * n_layers
     best[node_key[0]] = 0
     f0, raw0 = _h(start, 0.0, 0, n_lm, h_goal, inv_speed, lm_u, coords, lm_t1, tail, goal_t0)
-    heap = [(f0, raw0, 0.0, 0)]
+    heap = [(_q(f0), _q(raw0), 0.0, 0)]
     expanded = 0
     while len(heap) > 0:
-        f, _, neg_g, idx = heapq.heappop(heap)
-        g = -neg_g
-        if g > node_g[idx]:
-            continue
+        _, _, _, idx = heapq.heappop(heap)
+        g = node_g[idx]
         v = node_v[idx]
         layer = node_layer[idx]
         vs = v_slot[v]
@@ -724,7 +734,7 @@ def _search(
                         best[key] = n_nodes
                         fh, raw = _h(w, c_arr, new_layer, n_lm, h_goal, inv_speed, lm_u, coords,
                                      lm_t1, tail, goal_t0)  # fmt: skip
-                        heapq.heappush(heap, (fh, raw, -c_arr, n_nodes))
+                        heapq.heappush(heap, (_q(fh), _q(raw), -_q(c_arr), n_nodes))
                         n_nodes += 1
     return False, np.zeros(0, np.int64), np.zeros(0), INF, expanded, n_nodes, node_key
 

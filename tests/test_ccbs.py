@@ -82,6 +82,19 @@ def test_same_move_landmarks_keep_the_optimum(ccbs_data):
     assert validate(res.plan, world).ok
 
 
+def test_sipp_ties_do_not_depend_on_rounding(ccbs_data):
+    """empty-16-16, 20 agents, k = 3, plain CCBS: on a grid with diagonals many paths have
+    the same cost, summed in different orders. When SIPP broke ties on the last bits of
+    those sums the high level expanded 4828 nodes (the reference: 421); times on a 1e-8 s
+    grid tie as they should."""
+    tasks = planners.load_task(ccbs_data / "empty-16-16" / "task-1.xml", 20)
+    cfg = CCBSConfig(False, False, 0)
+    res = ccbs(_world("empty-16-16"), [t.start for t in tasks], [t.goal for t in tasks],
+               connectedness=3, config=cfg)  # fmt: skip
+    assert res.solved and res.sum_of_costs == pytest.approx(155.04371861307982, abs=1e-6)
+    assert res.stats.hl_expanded <= 421
+
+
 def test_landmarks_are_added_only_where_the_ordered_search_is_exact():
     add = sys.modules["planners.ccbs"]._add_landmark
     neg = Constraint(0, 5, 5, 0.0, 1.0)
