@@ -20,10 +20,11 @@ heuristic is the exact travel time to the goal (a reverse Dijkstra, cached per t
 chained through the remaining landmarks. The goal must be reached in its last, unbounded
 safe interval, after which the agent stays there.
 
-OPEN is ordered by f, then larger g, with both on a 1e-8 s grid: on grids with diagonal
-moves many paths cost the same but their sums differ in the last bits, and breaking those
-ties on rounding noise cost the high level 5-30x more nodes (the reference compares with
-an epsilon too). The rounding can return a path at most 1e-8 s longer than the optimum.
+OPEN is ordered by f, then larger g, then the newest node, as in the reference, with f
+and g on a 1e-8 s grid: on grids with diagonal moves many paths cost the same but their
+sums differ in the last bits, and breaking those ties on rounding noise made the number
+of high-level nodes swing by 5-30x either way from one instance to the next. The rounding
+can return a path at most 1e-8 s longer than the optimum.
 """
 
 from __future__ import annotations
@@ -636,7 +637,8 @@ def _search(
     heap = [(_q(f0), _q(raw0), 0.0, 0)]
     expanded = 0
     while len(heap) > 0:
-        _, _, _, idx = heapq.heappop(heap)
+        _, _, _, neg_idx = heapq.heappop(heap)
+        idx = -neg_idx
         g = node_g[idx]
         v = node_v[idx]
         layer = node_layer[idx]
@@ -734,7 +736,7 @@ def _search(
                         best[key] = n_nodes
                         fh, raw = _h(w, c_arr, new_layer, n_lm, h_goal, inv_speed, lm_u, coords,
                                      lm_t1, tail, goal_t0)  # fmt: skip
-                        heapq.heappush(heap, (_q(fh), _q(raw), -_q(c_arr), n_nodes))
+                        heapq.heappush(heap, (_q(fh), _q(raw), -_q(c_arr), -n_nodes))
                         n_nodes += 1
     return False, np.zeros(0, np.int64), np.zeros(0), INF, expanded, n_nodes, node_key
 
