@@ -95,7 +95,28 @@ def scenario_agents(scenario) -> int:
     return get_scenario(scenario).n_agents
 
 
-class PlanTrackingVecEnv(VecEnv):
+class _OneObjectVecEnv(VecEnv):
+    """The generic VecEnv plumbing for a VecEnv whose slots are all this one object
+    (attributes and methods live here, not in per-slot envs or workers)."""
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        """VecEnv get_attr: this object's attribute, once per index."""
+        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        """VecEnv set_attr: set the attribute on this object (shared by all slots)."""
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *args, indices=None, **kwargs) -> list[Any]:
+        """VecEnv env_method: call this object's method, once per index."""
+        return [getattr(self, method_name)(*args, **kwargs) for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+        """VecEnv env_is_wrapped: always False per index (no gymnasium wrappers)."""
+        return [False for _ in self._get_indices(indices)]
+
+
+class PlanTrackingVecEnv(_OneObjectVecEnv):
     """Agent slots over ParallelEnvs (module docstring)."""
 
     def __init__(
@@ -327,23 +348,6 @@ class PlanTrackingVecEnv(VecEnv):
                 e.close()
         self._pool = {}
 
-    # the generic VecEnv plumbing: the slots share one object
-    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
-        """VecEnv get_attr: this object's attribute, once per index (the slots share it)."""
-        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
-        """VecEnv set_attr: set the attribute on this object (shared by all slots)."""
-        setattr(self, attr_name, value)
-
-    def env_method(self, method_name: str, *args, indices=None, **kwargs) -> list[Any]:
-        """VecEnv env_method: call this object's method, once per index."""
-        return [getattr(self, method_name)(*args, **kwargs) for _ in self._get_indices(indices)]
-
-    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
-        """VecEnv env_is_wrapped: always False per index (no gymnasium wrappers)."""
-        return [False for _ in self._get_indices(indices)]
-
 
 # ---------------------------------------------------------------------- processes
 def _worker(remote, parent, kwargs: dict) -> None:
@@ -372,7 +376,7 @@ def _worker(remote, parent, kwargs: dict) -> None:
         pass
 
 
-class SubprocPlanVecEnv(VecEnv):
+class SubprocPlanVecEnv(_OneObjectVecEnv):
     """``workers`` :class:`PlanTrackingVecEnv` in worker processes (seeds ``seed + w``),
     their slots concatenated; same API (``set_scenarios`` reaches all workers)."""
 
@@ -454,22 +458,6 @@ class SubprocPlanVecEnv(VecEnv):
         for p in self.procs:
             p.join(timeout=5)
         self.closed = True
-
-    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
-        """VecEnv get_attr: this object's attribute, once per index."""
-        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
-        """VecEnv set_attr: set the attribute on this object (not in the workers)."""
-        setattr(self, attr_name, value)
-
-    def env_method(self, method_name: str, *args, indices=None, **kwargs) -> list[Any]:
-        """VecEnv env_method: call this object's method, once per index."""
-        return [getattr(self, method_name)(*args, **kwargs) for _ in self._get_indices(indices)]
-
-    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
-        """VecEnv env_is_wrapped: always False per index (no gymnasium wrappers)."""
-        return [False for _ in self._get_indices(indices)]
 
 
 def make_vec_env(scenarios: Sequence[str], workers: int = 1, **kwargs) -> VecEnv:
