@@ -12,6 +12,7 @@ so they work for any ``k_nearest``.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from typing import ClassVar
 
@@ -28,6 +29,14 @@ def field(obs, name: str) -> np.ndarray:
     if isinstance(obs, dict):
         return np.asarray(obs[name], dtype=float)
     return np.asarray(obs, dtype=float)[_LAYOUT[name]]
+
+
+def check_params(owner: str, positive: bool = False, **values: float) -> None:
+    """Raise ValueError naming ``owner.<name>`` unless every value is finite and >= 0
+    (> 0 with ``positive``)."""
+    for k, v in values.items():
+        if not (math.isfinite(v) and (v > 0.0 if positive else v >= 0.0)):
+            raise ValueError(f"{owner}.{k} must be {'>' if positive else '>='} 0, got {v}")
 
 
 class Controller(ABC):

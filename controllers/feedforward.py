@@ -23,11 +23,9 @@ lead * dv.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from controllers.base import Controller
+from controllers.base import Controller, check_params
 from controllers.smoothing import SmoothPlan, smooth_plan
 from planners.plan import Plan
 
@@ -65,9 +63,7 @@ class LeadPosition(Controller):
         smooth: SmoothPlan | None = None,
     ) -> None:
         super().__init__(plan, agent)
-        for k, v in (("window", window), ("lead", lead), ("advance", advance)):
-            if not (math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"{type(self).__name__}.{k} must be >= 0, got {v}")
+        check_params(type(self).__name__, window=window, lead=lead, advance=advance)
         self.lead, self.advance = lead, advance
         self.smooth = smooth or shared_smooth_plan(plan, window)
         self.trajectory = self.smooth[self.index]

@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from controllers.base import Controller, field
+from controllers.base import Controller, check_params, field
 from planners.plan import Plan
 
 
@@ -125,9 +125,7 @@ class VLL(Controller):
         max_speed: float = 0.6,
     ) -> None:
         super().__init__(plan, agent)
-        for k, v in (("box", box), ("gain", gain), ("max_speed", max_speed)):
-            if not (math.isfinite(v) and v > 0.0):
-                raise ValueError(f"VLL.{k} must be > 0, got {v}")
+        check_params("VLL", positive=True, box=box, gain=gain, max_speed=max_speed)
         self.box, self.gain, self.max_speed = box, gain, max_speed
 
     def act(self, obs, t: float) -> np.ndarray:

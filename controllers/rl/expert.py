@@ -17,7 +17,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
-from controllers.base import Controller, field
+from controllers.base import Controller, check_params, field
 from controllers.feedforward import shared_smooth_plan
 from controllers.rl.spaces import ActionSpec, FeatureSpec, encode_action, features_batch
 from mapf_envs import actions as act
@@ -50,15 +49,14 @@ class LeadVelocity(Controller):
         max_speed: float = 1.0,
     ) -> None:
         super().__init__(plan, agent)
-        for k, v in (
-            ("gain", gain),
-            ("advance", advance),
-            ("window", window),
-            ("yaw_gain", yaw_gain),
-            ("max_speed", max_speed),
-        ):
-            if not (math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"LeadVelocity.{k} must be >= 0, got {v}")
+        check_params(
+            "LeadVelocity",
+            gain=gain,
+            advance=advance,
+            window=window,
+            yaw_gain=yaw_gain,
+            max_speed=max_speed,
+        )
         self.gain, self.advance, self.yaw_gain, self.max_speed = gain, advance, yaw_gain, max_speed
         self.trajectory = shared_smooth_plan(plan, window)[self.index]
 
