@@ -2,7 +2,7 @@
 
 The high level searches a tree of constraint sets; each node holds one path per agent,
 found by SIPP (:mod:`planners.sipp`) under that agent's constraints. The first conflict of
-each pair of paths is found in closed form (:mod:`planners.conflicts`); a node without
+each pair of paths is found in closed form (:mod:`planners.geometry`); a node without
 conflicts is an optimal solution (sum of costs = sum of arrival times).
 
 Enhancements, each switchable in :class:`CCBSConfig`:
@@ -51,8 +51,15 @@ from typing import Literal
 
 import numpy as np
 
-from planners.conflicts import action, first_conflict
-from planners.geometry import EPS, INF, Shape, conflict_geometry, first_conflicts_with, pair_extent
+from planners.geometry import (
+    EPS,
+    INF,
+    Shape,
+    conflict_geometry,
+    first_conflict,
+    first_conflicts_with,
+    pair_extent,
+)
 from planners.graph import Graph, Grid, Roadmap, build_graph
 from planners.plan import Plan
 from planners.sipp import (
@@ -228,11 +235,6 @@ class CCBS:
         path.pos = self.p.graphs[agent].coords[path.vertices]
         return path
 
-    def _positions(self, agent: int, path: Path) -> np.ndarray:
-        if path.pos is None:
-            path.pos = self.p.graphs[agent].coords[path.vertices]
-        return path.pos
-
     @staticmethod
     def _agent_constraints(node: _Node, agent: int) -> tuple[Constraint, ...]:
         return node.cons[agent]
@@ -240,16 +242,11 @@ class CCBS:
     # ------------------------------------------------------------- conflicts
     def _find_conflict(self, paths: list[Path], a: int, b: int) -> _Conflict | None:
         R, H = self.p.extent[a][b]
-        pa = self._positions(a, paths[a])
-        pb = self._positions(b, paths[b])
-        ia, ib = first_conflict(pa, paths[a].times, pb, paths[b].times, R, H)
+        ia, ib = first_conflict(paths[a].pos, paths[a].times, paths[b].pos, paths[b].times, R, H)
         if ia < 0:
             return None
         t = min(float(paths[a].times[ia]), float(paths[b].times[ib]))
         return _Conflict(a, b, int(ia), int(ib), t)
-
-    def _act(self, paths: list[Path], agent: int, i: int) -> tuple:
-        return action(self._positions(agent, paths[agent]), paths[agent].times, i)
 
     def _negatives(self, paths: list[Path], c: _Conflict) -> tuple:
         if c.neg is None:
@@ -389,7 +386,7 @@ class CCBS:
 
     def _new_conflicts(
         self, node: _Node, changed: int, parent_packed=None, old: Path | None = None
-    ) -> bool:
+    ) -> None:
         """Recompute conflicts of ``changed`` in ``node`` (others are inherited from the
         parent, whose conflicts ``node.conflicts`` still are). ``parent_packed``:
         :meth:`_packed` of the parent's paths, to splice the new path in; ``old``: the
@@ -449,7 +446,6 @@ class CCBS:
         node.conflicts = kept + fresh
         if self.cfg.use_cardinal:
             node.pending = fresh
-        return True
 
     def _settle(self, node: _Node) -> bool:
         """Classify the node's pending conflicts and set its heuristic; False when some
@@ -607,9 +603,8 @@ class CCBS:
 
     def _to_plan(self, paths: list[Path]) -> Plan:
         wps = []
-        for a, path in enumerate(paths):
-            pos = self.p.graphs[a].coords[path.vertices]
-            wps.append(np.column_stack([path.times, pos]))
+        for path in paths:
+            wps.append(np.column_stack([path.times, path.pos]))
         return Plan(tuple(self.p.names), tuple(wps), tuple(self.p.shapes))
 
 

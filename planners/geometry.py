@@ -336,7 +336,9 @@ def actions_collide(a0, a1, sa, da, b0, b1, sb, db, R, H):
 def first_conflict(pa, ta, pb, tb, R, H):
     """Earliest pair of colliding actions (ia, ib) of paths a and b, or (-1, -1).
 
-    pa, pb: (K, 3) node positions; ta, tb: (K,) node times."""
+    pa, pb: (K, 3) node positions; ta, tb: (K,) node times. Action i goes from node i to
+    node i + 1 (a wait when the positions are equal); after its last node an agent is
+    parked at its goal forever (action K - 1, of infinite duration)."""
     return _first_conflict_after(pa, ta, pb, tb, R, H, -INF, -INF)
 
 
