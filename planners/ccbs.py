@@ -593,11 +593,10 @@ class CCBS:
                 packed = self._packed(paths)
             self._new_conflicts(child, agent, packed, paths[agent])
             # until its new conflicts are classified, the parent's bound holds for the
-            # child: its cost, plus the heuristic of the conflicts it inherits
-            inherited = [x for x in child.conflicts if x.a1 != agent and x.a2 != agent]
-            child.h = (
-                self._heuristic(inherited) if child.pending else self._heuristic(child.conflicts)
-            )
+            # child: its cost, plus the heuristic of the conflicts it inherits (the
+            # conflicts are the inherited ones followed by the pending new ones)
+            n_inherited = len(child.conflicts) - len(child.pending)
+            child.h = self._heuristic(child.conflicts[:n_inherited])
             children.append(child)
         return children
 
