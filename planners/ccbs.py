@@ -52,13 +52,23 @@ from typing import Literal
 import numpy as np
 
 from planners.geometry import (
+    C_A1,
+    C_A2,
+    C_I1,
+    C_I2,
+    C_KIND,
+    C_OVER,
     EPS,
     INF,
+    N_CONFLICT_FIELDS,
     Shape,
+    child_conflicts,
+    choose_conflict,
     conflict_geometry,
     first_conflict,
-    first_conflicts_with,
+    greedy_cardinal_bound,
     pair_extent,
+    path_box,
 )
 from planners.graph import Graph, Grid, Roadmap, build_graph
 from planners.plan import Plan
@@ -150,37 +160,72 @@ class CCBSResult:
 
 
 @dataclass(slots=True)
-class _Conflict:
-    a1: int
-    a2: int
-    i1: int  # action index in a1's path
-    i2: int
-    t: float
-    overcost: float = 0.0
-    kind: int = 0  # 2 cardinal, 1 semi-cardinal, 0 non-cardinal
-    #: paths found while classifying: side -> (the agent's constraint tuple then, path)
+class _ConflictInfo:
+    """What a conflict between two given paths needs more than once: the negative
+    constraints of each side (tuples, and arrays for SIPP) and the paths found while
+    classifying it: (side, id of the agent's constraint tuple then) -> (that tuple, path);
+    the same two paths can meet in nodes that constrain the agents differently."""
+
+    neg: tuple
+    neg_arr: tuple
     cache: dict = field(default_factory=dict)
-    #: the negative constraints of each side, once computed (they depend only on the two
-    #: paths, which stay as they are while the conflict is inherited)
-    neg: tuple | None = None
-    #: the same as constraint arrays, for SIPP
-    neg_arr: tuple | None = None
 
 
 @dataclass
 class _Node:
     paths: list[Path]
+    #: per agent, its path's id in the search's path arena
+    pids: np.ndarray
     cost: float
     #: per agent, all constraints on it at this node (tuples shared with the parent)
     cons: list[tuple[Constraint, ...]]
     #: the same as constraint arrays (what SIPP reads; shared with the parent likewise)
     arrs: list[np.ndarray]
-    conflicts: list[_Conflict] = field(default_factory=list)
+    #: the first conflict of every colliding pair, one row each (columns C_A1 .. C_OVER)
+    table: np.ndarray
     h: float = 0.0
     n_cons: int = 0
-    #: new conflicts not yet classified (cardinal mode classifies them when the node is
-    #: first popped, so nodes the search never reaches cost no re-planning)
-    pending: list[_Conflict] = field(default_factory=list)
+    #: rows from here on are new conflicts not yet classified (cardinal mode classifies
+    #: them when the node is first popped, so nodes never reached cost no re-planning)
+    n_settled: int = 0
+
+
+class _PathArena:
+    """Every path the search has put in a node, packed into growing arrays, so that the
+    conflict kernel reads any node's paths by id without stacking them again."""
+
+    def __init__(self, capacity: int = 1 << 14, paths: int = 1 << 10) -> None:
+        self.pos = np.empty((capacity, 3))
+        self.times = np.empty(capacity)
+        self.offs = np.empty(paths, dtype=np.int64)
+        self.lens = np.empty(paths, dtype=np.int64)
+        self.boxes = np.empty((paths, 6))
+        self.size = 0
+        self.count = 0
+
+    def add(self, path: Path) -> int:
+        """The path's id (added on first use)."""
+        if path.pid >= 0:
+            return path.pid
+        k = len(path.times)
+        if self.size + k > len(self.times):
+            cap = max(2 * len(self.times), self.size + k)
+            self.pos = np.concatenate((self.pos[: self.size], np.empty((cap - self.size, 3))))
+            self.times = np.concatenate((self.times[: self.size], np.empty(cap - self.size)))
+        if self.count == len(self.offs):
+            self.offs = np.concatenate((self.offs, np.empty_like(self.offs)))
+            self.lens = np.concatenate((self.lens, np.empty_like(self.lens)))
+            self.boxes = np.concatenate((self.boxes, np.empty_like(self.boxes)))
+        pid = self.count
+        self.pos[self.size : self.size + k] = path.pos
+        self.times[self.size : self.size + k] = path.times
+        self.offs[pid] = self.size
+        self.lens[pid] = k
+        path_box(self.pos, self.size, k, self.boxes[pid])
+        self.size += k
+        self.count += 1
+        path.pid = pid
+        return pid
 
 
 class _Problem:
@@ -215,6 +260,9 @@ class CCBS:
         self.cfg = config
         self.stats = SearchStats()
         self.deadline = INF
+        self.arena = _PathArena()
+        #: per pair of path ids (lower agent first) with a conflict: its _ConflictInfo
+        self.info: dict[tuple[int, int], _ConflictInfo] = {}
 
     # ------------------------------------------------------------- low level
     def _plan(self, agent: int, constraints: np.ndarray) -> Path:
@@ -235,39 +283,44 @@ class CCBS:
         path.pos = self.p.graphs[agent].coords[path.vertices]
         return path
 
-    @staticmethod
-    def _agent_constraints(node: _Node, agent: int) -> tuple[Constraint, ...]:
-        return node.cons[agent]
-
     # ------------------------------------------------------------- conflicts
-    def _find_conflict(self, paths: list[Path], a: int, b: int) -> _Conflict | None:
-        R, H = self.p.extent[a][b]
-        ia, ib = first_conflict(paths[a].pos, paths[a].times, paths[b].pos, paths[b].times, R, H)
-        if ia < 0:
-            return None
-        t = min(float(paths[a].times[ia]), float(paths[b].times[ib]))
-        return _Conflict(a, b, int(ia), int(ib), t)
+    def _root_table(self, paths: list[Path]) -> np.ndarray:
+        rows = []
+        for a, b in itertools.combinations(range(self.p.n), 2):
+            R, H = self.p.extent[a][b]
+            pa, pb = paths[a], paths[b]
+            ia, ib = first_conflict(pa.pos, pa.times, pb.pos, pb.times, R, H)
+            if ia >= 0:
+                t = min(float(pa.times[ia]), float(pb.times[ib]))
+                kind = -1 if self.cfg.use_cardinal else 0
+                rows.append((a, b, ia, ib, t, kind, 0.0))
+        return np.array(rows, dtype=float).reshape(-1, N_CONFLICT_FIELDS)
 
-    def _negatives(self, paths: list[Path], c: _Conflict) -> tuple:
-        if c.neg is None:
-            pa, pb = paths[c.a1], paths[c.a2]
-            R, H = self.p.extent[c.a1][c.a2]
-            geo = conflict_geometry(pa.pos, pa.times, c.i1, pb.pos, pb.times, c.i2, R, H)
-            c.neg = (
-                tuple(self._constraints_for(paths, c, True, geo)),
-                tuple(self._constraints_for(paths, c, False, geo)),
+    def _info(self, node: _Node, row: np.ndarray) -> _ConflictInfo:
+        """The conflict's negative constraints (computed once per pair of paths)."""
+        a1, a2, i1, i2 = int(row[C_A1]), int(row[C_A2]), int(row[C_I1]), int(row[C_I2])
+        key = (int(node.pids[a1]), int(node.pids[a2]))
+        info = self.info.get(key)
+        if info is None:
+            pa, pb = node.paths[a1], node.paths[a2]
+            R, H = self.p.extent[a1][a2]
+            geo = conflict_geometry(pa.pos, pa.times, i1, pb.pos, pb.times, i2, R, H)
+            neg = (
+                tuple(self._constraints_for(node.paths, (a1, a2, i1, i2), geo)),
+                tuple(self._constraints_for(node.paths, (a2, a1, i2, i1), geo)),
             )
-            c.neg_arr = (constraint_array(c.neg[0]), constraint_array(c.neg[1]))
-        return c.neg
+            info = _ConflictInfo(neg, (constraint_array(neg[0]), constraint_array(neg[1])))
+            self.info[key] = info
+        return info
 
     def _constraints_for(
-        self, paths: list[Path], c: _Conflict, first: bool, geo: tuple
+        self, paths: list[Path], conflict: tuple[int, int, int, int], geo: tuple
     ) -> list[Constraint]:
-        """The negative constraint(s) for one side of a conflict; ``geo`` is its
-        :func:`~planners.geometry.conflict_geometry`."""
-        me, other = (c.a1, c.a2) if first else (c.a2, c.a1)
-        i_me, i_other = (c.i1, c.i2) if first else (c.i2, c.i1)
-        end_me = geo[0] if first else geo[1]
+        """The negative constraint(s) for one side of a conflict, given as (me, other,
+        my action, other's action); ``geo`` is its
+        :func:`~planners.geometry.conflict_geometry` (for the pair in agent order)."""
+        me, other, i_me, i_other = conflict
+        end_me = geo[0] if me < other else geo[1]
         if math.isnan(end_me):
             raise AssertionError("a conflict between actions that do not collide")
         act_me = _times(paths[me].times, i_me)
@@ -315,147 +368,62 @@ class CCBS:
         e = -1 if me_waits else g.edge_index(u_me, v_me)
         return [Constraint(me, u_me, v_me, act_me[0], end, e=e)]
 
-    def _classify(self, node: _Node, c: _Conflict) -> bool:
-        """Set the conflict's kind and overcost in the context of ``node``; False when
-        neither side can be re-planned (the node has no solution)."""
+    def _classify(self, node: _Node, r: int) -> bool:
+        """Set row r's kind and cost rise in the context of ``node``; False when neither
+        side can be re-planned (the node has no solution)."""
+        row = node.table[r]
         paths = node.paths
+        info = self._info(node, row)
         costs = []
-        self._negatives(paths, c)  # fills c.neg_arr
         for side in (0, 1):
-            agent = (c.a1, c.a2)[side]
-            base = self._agent_constraints(node, agent)
-            path = self._plan(agent, np.concatenate((node.arrs[agent], c.neg_arr[side])))
-            c.cache[side] = (base, path)
+            agent = int(row[C_A1 + side])
+            path = self._plan(agent, np.concatenate((node.arrs[agent], info.neg_arr[side])))
+            base = node.cons[agent]
+            info.cache[side, id(base)] = (base, path)
             costs.append(path.cost - paths[agent].cost)
         d1, d2 = costs
         if math.isinf(d1) and math.isinf(d2):
             return False
+        kind, over = 0, 0.0
         if math.isinf(d1) or math.isinf(d2):
-            c.kind = 2
-            c.overcost = d2 if math.isinf(d1) else d1
+            kind, over = 2, (d2 if math.isinf(d1) else d1)
         elif d1 > EPS and d2 > EPS:
-            c.kind = 2
-            c.overcost = min(d1, d2)
+            kind, over = 2, min(d1, d2)
         elif d1 > EPS or d2 > EPS:
-            c.kind = 1
-        else:
-            c.kind = 0
+            kind = 1
+        row[C_KIND] = kind
+        row[C_OVER] = over
         return True
 
-    @staticmethod
-    def _choose(conflicts: list[_Conflict]) -> _Conflict:
-        best_kind = max(c.kind for c in conflicts)
-        pool = [c for c in conflicts if c.kind == best_kind]
-        if best_kind == 2:
-            return max(pool, key=lambda c: (c.overcost, c.t))
-        return max(pool, key=lambda c: c.t)
-
-    def _heuristic(self, conflicts: list[_Conflict]) -> float:
-        card = [c for c in conflicts if c.kind == 2 and c.overcost > 0]
-        if not card or self.cfg.hlh_type == 0:
+    def _heuristic(self, table: np.ndarray) -> float:
+        if self.cfg.hlh_type == 0 or len(table) == 0:
             return 0.0
         if self.cfg.hlh_type == 2:
-            used: set[int] = set()
-            total = 0.0
-            for c in sorted(card, key=lambda c: (-c.overcost, c.a1, c.a2)):
-                if c.a1 in used or c.a2 in used:
-                    continue
-                total += c.overcost
-                used.update((c.a1, c.a2))
-            return total
+            return greedy_cardinal_bound(table, len(table), self.p.n)
+        card = table[(table[:, C_KIND] == 2) & (table[:, C_OVER] > 0.0)]
+        if len(card) == 0:
+            return 0.0
         from scipy.optimize import linprog
 
-        agents = sorted({a for c in card for a in (c.a1, c.a2)})
-        col = {a: k for k, a in enumerate(agents)}
+        pairs = card[:, [C_A1, C_A2]].astype(np.int64)
+        agents, cols = np.unique(pairs, return_inverse=True)
+        cols = cols.reshape(pairs.shape)
         a_ub = np.zeros((len(card), len(agents)))
-        for r, c in enumerate(card):
-            a_ub[r, col[c.a1]] = -1.0
-            a_ub[r, col[c.a2]] = -1.0
-        b_ub = -np.array([c.overcost for c in card])
-        res = linprog(np.ones(len(agents)), A_ub=a_ub, b_ub=b_ub, bounds=(0, None))
+        rows = np.arange(len(card))
+        a_ub[rows, cols[:, 0]] = -1.0
+        a_ub[rows, cols[:, 1]] = -1.0
+        res = linprog(np.ones(len(agents)), A_ub=a_ub, b_ub=-card[:, C_OVER], bounds=(0, None))
         return float(res.fun) * (1.0 - 1e-9) if res.success else 0.0
-
-    @staticmethod
-    def _packed(paths: list[Path]) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
-        """All paths' node positions and times stacked, with per-agent counts and offsets."""
-        lengths = [len(x.times) for x in paths]
-        offsets = list(itertools.accumulate(lengths, initial=0))
-        pos = np.concatenate([x.pos for x in paths])  # every path has pos (see _plan)
-        times = np.concatenate([x.times for x in paths])
-        return pos, times, np.array(lengths, dtype=np.int64), offsets
-
-    def _new_conflicts(
-        self, node: _Node, changed: int, parent_packed=None, old: Path | None = None
-    ) -> None:
-        """Recompute conflicts of ``changed`` in ``node`` (others are inherited from the
-        parent, whose conflicts ``node.conflicts`` still are). ``parent_packed``:
-        :meth:`_packed` of the parent's paths, to splice the new path in; ``old``: the
-        agent's path in the parent. Where the new path repeats the old one, the parent's
-        conflicts there still hold and the prefix needs no new test."""
-        paths = node.paths
-        new = paths[changed]
-        skip = -INF
-        shared = -1  # actions 0 .. shared - 1 of the new path are the old path's
-        if old is not None:
-            m = min(len(old.times), len(new.times))
-            same = (old.vertices[:m] == new.vertices[:m]) & (old.times[:m] == new.times[:m])
-            d = m if same.all() else int(np.argmin(same))
-            shared = d - 1
-            skip = float(new.times[d - 1]) if d >= 1 else -INF
-        kept = []
-        prior: dict[int, tuple[int, int]] = {}
-        for c in node.conflicts:
-            if c.a1 == changed:
-                if c.i1 < shared:
-                    prior[c.a2] = (c.i1, c.i2)
-            elif c.a2 == changed:
-                if c.i2 < shared:
-                    prior[c.a1] = (c.i1, c.i2)
-            else:
-                kept.append(c)
-        walk = np.ones(self.p.n, dtype=np.bool_)
-        for other in prior:
-            walk[other] = False
-        fresh = []
-        if parent_packed is None:
-            pos, times, counts, _ = self._packed(paths)
-        else:
-            p_pos, p_times, p_counts, off = parent_packed
-            a, b = off[changed], off[changed + 1]
-            pos = np.concatenate((p_pos[:a], new.pos, p_pos[b:]))
-            times = np.concatenate((p_times[:a], new.times, p_times[b:]))
-            counts = p_counts.copy()
-            counts[changed] = len(new.times)
-        i_lo, i_hi = first_conflicts_with(
-            changed,
-            pos,
-            times,
-            counts,
-            self.p.extent_r[changed],
-            self.p.extent_h[changed],
-            walk,
-            skip,
-        )
-        for other, (ia, ib) in prior.items():
-            i_lo[other], i_hi[other] = ia, ib
-        for other in np.flatnonzero(i_lo >= 0).tolist():
-            a, b = (other, changed) if other < changed else (changed, other)
-            ia, ib = int(i_lo[other]), int(i_hi[other])
-            t = min(float(paths[a].times[ia]), float(paths[b].times[ib]))
-            fresh.append(_Conflict(a, b, ia, ib, t))
-        node.conflicts = kept + fresh
-        if self.cfg.use_cardinal:
-            node.pending = fresh
 
     def _settle(self, node: _Node) -> bool:
         """Classify the node's pending conflicts and set its heuristic; False when some
         conflict has no re-plan on either side (no solution below the node)."""
-        for c in node.pending:
-            if not self._classify(node, c):
+        for r in range(node.n_settled, len(node.table)):
+            if not self._classify(node, r):
                 return False
-        node.pending = []
+        node.n_settled = len(node.table)
         # both bounds hold (each matches disjoint cardinal conflicts): keep the larger
-        node.h = max(node.h, self._heuristic(node.conflicts))
+        node.h = max(node.h, self._heuristic(node.table))
         return True
 
     # ------------------------------------------------------------ high level
@@ -479,22 +447,27 @@ class CCBS:
                 self.stats.runtime_s = time.perf_counter() - t0
                 return CCBSResult("infeasible", None, None, self.stats)
             paths.append(path)
-        root = _Node(paths, float(sum(x.cost for x in paths)), [()] * p.n, [_NO_CONSTRAINTS] * p.n)
-        for a, b in itertools.combinations(range(p.n), 2):
-            c = self._find_conflict(paths, a, b)
-            if c is not None:
-                if self.cfg.use_cardinal and not self._classify(root, c):
-                    self.stats.runtime_s = time.perf_counter() - t0
-                    return CCBSResult("infeasible", None, None, self.stats)
-                root.conflicts.append(c)
-        root.h = self._heuristic(root.conflicts)
+        pids = np.array([self.arena.add(x) for x in paths], dtype=np.int64)
+        root = _Node(
+            paths,
+            pids,
+            float(sum(x.cost for x in paths)),
+            [()] * p.n,
+            [_NO_CONSTRAINTS] * p.n,
+            self._root_table(paths),
+        )
+        if not self.cfg.use_cardinal:
+            root.n_settled = len(root.table)
+        if not self._settle(root):
+            self.stats.runtime_s = time.perf_counter() - t0
+            return CCBSResult("infeasible", None, None, self.stats)
         counter = itertools.count()
         open_heap: list = []
 
         def push(node: _Node, new: bool = True) -> None:
             heapq.heappush(
                 open_heap,
-                (node.cost + node.h, len(node.conflicts), -node.n_cons, -next(counter), node),
+                (node.cost + node.h, len(node.table), -node.n_cons, -next(counter), node),
             )
             self.stats.hl_generated += new
 
@@ -507,54 +480,56 @@ class CCBS:
                 self.stats.runtime_s = time.perf_counter() - t0
                 return CCBSResult("node_limit", None, None, self.stats)
             f, *_, node = heapq.heappop(open_heap)
-            if node.pending:
+            if node.n_settled < len(node.table):
                 if not self._settle(node):
                     continue
                 if node.cost + node.h > f:
                     push(node, False)  # its heuristic rose: back in line
                     continue
-            if not node.conflicts:
+            if len(node.table) == 0:
                 self.stats.runtime_s = time.perf_counter() - t0
                 plan = self._to_plan(node.paths)
                 return CCBSResult("solved", plan, node.paths, self.stats)
             self.stats.hl_expanded += 1
-            conflict = self._choose(node.conflicts)
-            if conflict.kind == 2:
+            r = choose_conflict(node.table)
+            kind = node.table[r, C_KIND]
+            if kind == 2:
                 self.stats.cardinal_solved += 1
-            elif conflict.kind == 1:
+            elif kind == 1:
                 self.stats.semicardinal_solved += 1
-            for child in self._children(node, conflict):
+            for child in self._children(node, r):
                 push(child)
         self.stats.runtime_s = time.perf_counter() - t0
         return CCBSResult("infeasible", None, None, self.stats)
 
-    def _children(self, node: _Node, c: _Conflict) -> list[_Node]:
+    def _children(self, node: _Node, r: int) -> list[_Node]:
         paths = node.paths
-        neg = self._negatives(paths, c)
-        agents = (c.a1, c.a2)
+        row = node.table[r]
+        info = self._info(node, row)
+        neg = info.neg
+        agents = (int(row[C_A1]), int(row[C_A2]))
+        acts = (int(row[C_I1]), int(row[C_I2]))
         positives: list[Constraint | None] = [None, None]
         if self.cfg.use_disjoint_splitting:
-            n_pos = [sum(1 for x in self._agent_constraints(node, a) if x.positive) for a in agents]
+            n_pos = [sum(1 for x in node.cons[a] if x.positive) for a in agents]
             moves = [
                 paths[a].vertices[i] != paths[a].vertices[min(i + 1, len(paths[a].vertices) - 1)]
-                for a, i in ((c.a1, c.i1), (c.a2, c.i2))
+                for a, i in zip(agents, acts)
             ]
             if moves[0] and n_pos[1] > n_pos[0]:
-                x = neg[0][0]
-                positives[1] = x.as_positive()
+                positives[1] = neg[0][0].as_positive()
             elif moves[1]:
-                x = neg[1][0]
-                positives[0] = x.as_positive()
+                positives[0] = neg[1][0].as_positive()
             elif moves[0]:
-                x = neg[0][0]
-                positives[1] = x.as_positive()
+                positives[1] = neg[0][0].as_positive()
+        fresh_kind = -1 if self.cfg.use_cardinal else 0
+        arena = self.arena
         children = []
-        packed = None
         for side in (0, 1):
             agent = agents[side]
             base = node.cons[agent]
-            arr = np.concatenate((node.arrs[agent], c.neg_arr[side]))
-            cached = c.cache.get(side)
+            arr = np.concatenate((node.arrs[agent], info.neg_arr[side]))
+            cached = info.cache.get((side, id(base)))
             if cached is not None and cached[0] is base:
                 path = cached[1]
             else:
@@ -580,23 +555,38 @@ class CCBS:
                 cons[pa] = merged
             new_paths = list(paths)
             new_paths[agent] = path
+            pids = node.pids.copy()
+            pids[agent] = arena.add(path)
+            table, n_kept = child_conflicts(
+                node.table,
+                agent,
+                node.pids[agent],
+                pids[agent],
+                pids,
+                arena.pos,
+                arena.times,
+                arena.offs,
+                arena.lens,
+                arena.boxes,
+                self.p.extent_r[agent],
+                self.p.extent_h[agent],
+                fresh_kind,
+            )
             child = _Node(
                 new_paths,
+                pids,
                 node.cost - paths[agent].cost + path.cost,
                 cons,
                 arrs,
-                node.conflicts,
+                table,
                 0.0,
                 node.n_cons + n_new,
+                len(table) if fresh_kind == 0 else n_kept,
             )
-            if packed is None:
-                packed = self._packed(paths)
-            self._new_conflicts(child, agent, packed, paths[agent])
             # until its new conflicts are classified, the parent's bound holds for the
             # child: its cost, plus the heuristic of the conflicts it inherits (the
             # conflicts are the inherited ones followed by the pending new ones)
-            n_inherited = len(child.conflicts) - len(child.pending)
-            child.h = self._heuristic(child.conflicts[:n_inherited])
+            child.h = self._heuristic(table[:n_kept])
             children.append(child)
         return children
 

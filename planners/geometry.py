@@ -402,55 +402,199 @@ def _first_conflict_after(pa, ta, pb, tb, R, H, skip_a, skip_b):
             j += 1
 
 
-@njit(cache=True)
-def first_conflicts_with(a, pos, times, counts, R, H, walk, skip):
-    """:func:`first_conflict` of agent ``a``'s path against every other agent's, in one
-    call: the paths are packed, agent k's nodes being the next counts[k] rows of ``pos``
-    (N, 3) and ``times`` (N,); R[k], H[k] are the pair's collision extents. Pairs whose
-    paths' bounding boxes stay apart (paths last forever, so that is exact) are skipped,
-    as are agents k with walk[k] False; a's actions that end by ``skip`` are not tested
-    (a prefix of a's path known to be free of conflicts; -inf tests all).
+#: columns of a conflict table row (float64): the pair (a1 < a2), their colliding action
+#: indices, the conflict's time (the earlier action start), its kind (-1 not yet
+#: classified, 0 non-cardinal, 1 semi-cardinal, 2 cardinal) and its cost rise
+C_A1, C_A2, C_I1, C_I2, C_T, C_KIND, C_OVER = range(7)
+N_CONFLICT_FIELDS = 7
 
-    Returns (i_lo, i_hi) arrays over agents: the colliding action indices of the pair
-    (min(a, k), max(a, k)) in that order, or -1 where the pair does not collide."""
-    n = counts.shape[0]
-    offsets = np.zeros(n + 1, dtype=np.int64)
-    for k in range(n):
-        offsets[k + 1] = offsets[k] + counts[k]
-    box = np.empty((n, 6))
-    for k in range(n):
+
+@njit(cache=True)
+def path_box(pos, off, n, box):
+    """Write the bounding box (lo xyz, hi xyz) of rows off .. off + n - 1 of ``pos``."""
+    for d in range(3):
+        box[d] = INF
+        box[3 + d] = -INF
+    for r in range(off, off + n):
         for d in range(3):
-            box[k, d] = INF
-            box[k, 3 + d] = -INF
-        for r in range(offsets[k], offsets[k + 1]):
-            for d in range(3):
-                box[k, d] = min(box[k, d], pos[r, d])
-                box[k, 3 + d] = max(box[k, 3 + d], pos[r, d])
-    i_lo = np.full(n, -1, dtype=np.int64)
-    i_hi = np.full(n, -1, dtype=np.int64)
-    sa, ea = offsets[a], offsets[a + 1]
+            box[d] = min(box[d], pos[r, d])
+            box[3 + d] = max(box[3 + d], pos[r, d])
+
+
+@njit(cache=True)
+def child_conflicts(table, a, old, new, pids, pos, times, offs, lens, boxes, R, H, fresh_kind):
+    """The conflict table of a node whose agent ``a`` changed its path from ``old`` to
+    ``new``, given its parent's ``table`` (rows as in C_A1 .. C_OVER).
+
+    Paths live in one arena: path p is rows offs[p] .. offs[p] + lens[p] - 1 of ``pos``
+    (N, 3) and ``times`` (N,), with bounding box boxes[p]; ``pids[k]`` is agent k's path in
+    the node (already ``new`` for a). R[k], H[k] are the collision extents of the pair
+    (a, k). Rows not involving a are kept as they are. Where the new path repeats the old
+    one up to an action, a's conflicts before it stay (the pair's first conflict is
+    unchanged) and that prefix is not tested again; every other agent's first conflict with
+    the new path is found anew, skipping pairs whose bounding boxes stay apart (paths last
+    forever, so that is exact). New rows (kind ``fresh_kind``) follow the kept ones, by
+    the other agent's index.
+
+    Returns (table, number of kept rows)."""
+    n = pids.shape[0]
+    so, lo_ = offs[old], lens[old]
+    sn, ln = offs[new], lens[new]
+    m = min(lo_, ln)
+    d = 0
+    while d < m:
+        if times[so + d] != times[sn + d]:
+            break
+        if pos[so + d, 0] != pos[sn + d, 0] or pos[so + d, 1] != pos[sn + d, 1]:
+            break
+        if pos[so + d, 2] != pos[sn + d, 2]:
+            break
+        d += 1
+    shared = d - 1  # actions 0 .. shared - 1 are the old path's
+    skip = times[sn + d - 1] if d >= 1 else -INF
+    rows = table.shape[0]
+    prior_lo = np.full(n, -1, dtype=np.int64)
+    prior_hi = np.full(n, -1, dtype=np.int64)
+    keep = np.zeros(rows, dtype=np.bool_)
+    n_kept = 0
+    for r in range(rows):
+        a1 = int(table[r, 0])
+        a2 = int(table[r, 1])
+        if a1 == a:
+            if table[r, 2] < shared:
+                prior_lo[a2] = int(table[r, 2])
+                prior_hi[a2] = int(table[r, 3])
+        elif a2 == a:
+            if table[r, 3] < shared:
+                prior_lo[a1] = int(table[r, 2])
+                prior_hi[a1] = int(table[r, 3])
+        else:
+            keep[r] = True
+            n_kept += 1
+    found_lo = prior_lo.copy()
+    found_hi = prior_hi.copy()
+    n_new = 0
+    bn = boxes[new]
     for k in range(n):
-        if k == a or not walk[k]:
+        if k == a:
             continue
+        if prior_lo[k] >= 0:
+            n_new += 1
+            continue
+        p = pids[k]
+        bk = boxes[p]
         apart = False
-        for d in range(3):
-            lim = R[k] if d < 2 else H[k]
-            if box[k, d] - box[a, 3 + d] >= lim or box[a, d] - box[k, 3 + d] >= lim:
+        for dim in range(3):
+            lim = R[k] if dim < 2 else H[k]
+            if bk[dim] - bn[3 + dim] >= lim or bn[dim] - bk[3 + dim] >= lim:
                 apart = True
         if apart:
             continue
-        sk, ek = offsets[k], offsets[k + 1]
+        sk, ek = offs[p], offs[p] + lens[p]
         if k < a:
             x, y = _first_conflict_after(
-                pos[sk:ek], times[sk:ek], pos[sa:ea], times[sa:ea], R[k], H[k], -INF, skip
+                pos[sk:ek],
+                times[sk:ek],
+                pos[sn : sn + ln],
+                times[sn : sn + ln],
+                R[k],
+                H[k],
+                -INF,
+                skip,
             )
         else:
             x, y = _first_conflict_after(
-                pos[sa:ea], times[sa:ea], pos[sk:ek], times[sk:ek], R[k], H[k], skip, -INF
+                pos[sn : sn + ln],
+                times[sn : sn + ln],
+                pos[sk:ek],
+                times[sk:ek],
+                R[k],
+                H[k],
+                skip,
+                -INF,
             )
-        i_lo[k] = x
-        i_hi[k] = y
-    return i_lo, i_hi
+        if x >= 0:
+            found_lo[k] = x
+            found_hi[k] = y
+            n_new += 1
+    out = np.empty((n_kept + n_new, 7))
+    w = 0
+    for r in range(rows):
+        if keep[r]:
+            out[w] = table[r]
+            w += 1
+    for k in range(n):
+        if found_lo[k] < 0:
+            continue
+        if k < a:
+            a1, a2 = k, a
+        else:
+            a1, a2 = a, k
+        i1, i2 = found_lo[k], found_hi[k]
+        out[w, 0] = a1
+        out[w, 1] = a2
+        out[w, 2] = i1
+        out[w, 3] = i2
+        out[w, 4] = min(times[offs[pids[a1]] + i1], times[offs[pids[a2]] + i2])
+        out[w, 5] = fresh_kind
+        out[w, 6] = 0.0
+        w += 1
+    return out, n_kept
+
+
+@njit(cache=True)
+def choose_conflict(table):
+    """Row of the conflict to split: the highest kind; among cardinal ones the largest
+    cost rise, then the latest; otherwise the latest (the first such row on ties)."""
+    best = -1
+    for r in range(table.shape[0]):
+        if best < 0:
+            best = r
+            continue
+        kr, kb = table[r, 5], table[best, 5]
+        if kr != kb:
+            if kr > kb:
+                best = r
+            continue
+        if kr == 2 and table[r, 6] != table[best, 6]:
+            if table[r, 6] > table[best, 6]:
+                best = r
+            continue
+        if table[r, 4] > table[best, 4]:
+            best = r
+    return best
+
+
+@njit(cache=True)
+def greedy_cardinal_bound(table, rows, n_agents):
+    """Sum of cost rises over a greedy matching of cardinal conflicts among the first
+    ``rows`` rows (largest rise first, then the lower pair): a lower bound on the extra
+    cost below the node, since matched conflicts share no agent."""
+    used = np.zeros(n_agents, dtype=np.bool_)
+    taken = np.zeros(rows, dtype=np.bool_)
+    total = 0.0
+    while True:
+        best = -1
+        for r in range(rows):
+            if taken[r] or table[r, 5] != 2 or not table[r, 6] > 0.0:
+                continue
+            if used[int(table[r, 0])] or used[int(table[r, 1])]:
+                continue
+            if best < 0:
+                best = r
+                continue
+            if table[r, 6] != table[best, 6]:
+                if table[r, 6] > table[best, 6]:
+                    best = r
+                continue
+            if (table[r, 0], table[r, 1]) < (table[best, 0], table[best, 1]):
+                best = r
+        if best < 0:
+            return total
+        taken[best] = True
+        used[int(table[best, 0])] = True
+        used[int(table[best, 1])] = True
+        total += table[best, 6]
 
 
 @njit(cache=True)

@@ -78,6 +78,8 @@ class Path:
     expanded: int = 0
     #: node positions (K, 3), filled in by the caller that knows the graph
     pos: np.ndarray | None = None
+    #: the caller's id for the path, -1 until it gives one (CCBS: its row in a path arena)
+    pid: int = -1
 
 
 NO_PATH = Path(np.zeros(0, dtype=np.int64), np.zeros(0), INF, 0)

@@ -128,3 +128,117 @@ def test_two_vertical_moves():
     b0, b1 = np.array([0.0, 0.5, 1.0]), np.array([0.0, 0.5, 0.0])
     lo, _ = offset_interval(a0, a1, 2.0, b0, b1, 2.0, 0.3, 0.2)
     assert math.isnan(lo)
+
+
+# ------------------------------------------------------- conflict tables of a CCBS node
+def _random_path(draw, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """A grid path of unit moves and waits: node positions (K, 3) and times (K,)."""
+    p = np.array([draw(st.integers(0, 4)), draw(st.integers(0, 4)), 0], dtype=float)
+    t = 0.0
+    pos, times = [p.copy()], [t]
+    for _ in range(n_steps):
+        step = draw(st.sampled_from([(0, 0), (1, 0), (-1, 0), (0, 1), (0, -1), (1, 1)]))
+        p = p + np.array([step[0], step[1], 0.0])
+        t += draw(st.sampled_from([0.5, 1.0, math.sqrt(2.0)]))
+        pos.append(p.copy())
+        times.append(t)
+    return np.array(pos), np.array(times)
+
+
+@st.composite
+def _fleet_change(draw):
+    n = draw(st.integers(2, 6))
+    paths = [_random_path(draw, draw(st.integers(0, 6))) for _ in range(n)]
+    a = draw(st.integers(0, n - 1))
+    old_pos, old_t = paths[a]
+    # the new path often repeats a prefix of the old one, as a re-planned path does
+    keep = draw(st.integers(0, len(old_t)))
+    tail_pos, tail_t = _random_path(draw, draw(st.integers(0, 5)))
+    if keep > 0:
+        tail_pos = tail_pos[1:] - tail_pos[0] + old_pos[keep - 1]
+        tail_t = tail_t[1:] - tail_t[0] + old_t[keep - 1]
+    new = (np.concatenate((old_pos[:keep], tail_pos)), np.concatenate((old_t[:keep], tail_t)))
+    return paths, a, new
+
+
+def _brute_table(paths, R, H):
+    from planners.geometry import first_conflict
+
+    rows = {}
+    for i in range(len(paths)):
+        for j in range(i + 1, len(paths)):
+            x, y = first_conflict(paths[i][0], paths[i][1], paths[j][0], paths[j][1], R, H)
+            if x >= 0:
+                rows[i, j] = (x, y, min(paths[i][1][x], paths[j][1][y]))
+    return rows
+
+
+@settings(max_examples=200, deadline=None)
+@given(_fleet_change(), st.floats(0.3, 0.8))
+def test_child_conflicts_match_testing_every_pair(case, R):
+    """A child's conflict table, built from its parent's, equals testing every pair anew."""
+    from planners.geometry import child_conflicts, path_box
+
+    paths, a, new = case
+    n = len(paths)
+    H = math.inf
+    stored = paths + [new]
+    offs = np.cumsum([0] + [len(t) for _, t in stored])[:-1].astype(np.int64)
+    lens = np.array([len(t) for _, t in stored], dtype=np.int64)
+    pos = np.concatenate([p for p, _ in stored])
+    times = np.concatenate([t for _, t in stored])
+    boxes = np.empty((len(stored), 6))
+    for k in range(len(stored)):
+        path_box(pos, offs[k], lens[k], boxes[k])
+    parent = _brute_table(paths, R, H)
+    table = np.array(
+        [(i, j, x, y, t, 2.0, 1.5) for (i, j), (x, y, t) in parent.items()], dtype=float
+    ).reshape(-1, 7)
+    pids = np.arange(n, dtype=np.int64)
+    pids[a] = n
+    out, n_kept = child_conflicts(
+        table, a, a, n, pids, pos, times, offs, lens, boxes,
+        np.full(n, R), np.full(n, H), -1,
+    )  # fmt: skip
+    child_paths = list(paths)
+    child_paths[a] = new
+    expected = _brute_table(child_paths, R, H)
+    got = {(int(r[0]), int(r[1])): (int(r[2]), int(r[3]), r[4]) for r in out}
+    assert got == expected
+    # rows of other pairs keep their classification; the changed agent's are new
+    assert all(a not in (int(r[0]), int(r[1])) and r[5] == 2.0 for r in out[:n_kept])
+    assert all(a in (int(r[0]), int(r[1])) and r[5] == -1.0 for r in out[n_kept:])
+    assert n_kept == sum(1 for i, j in parent if a not in (i, j))
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.integers(0, 5), st.integers(1, 4), st.sampled_from([0, 1, 2]),
+            st.sampled_from([0.0, 0.5, 1.0, 2.0]), st.sampled_from([0.0, 1.0, 3.0]),
+        ),  # fmt: skip
+        min_size=1,
+        max_size=12,
+    )
+)
+def test_choice_and_greedy_bound_match_their_definitions(rows):
+    from planners.geometry import choose_conflict, greedy_cardinal_bound
+
+    table = np.array([(a, a + d, 0, 0, t, k, o) for a, d, k, o, t in rows], dtype=float)
+    kinds = table[:, 5]
+    pool = [r for r in range(len(table)) if kinds[r] == kinds.max()]
+    if kinds.max() == 2:
+        want = max(pool, key=lambda r: (table[r, 6], table[r, 4]))
+    else:
+        want = max(pool, key=lambda r: table[r, 4])
+    assert choose_conflict(table) == want
+    used: set[int] = set()
+    total = 0.0
+    card = [r for r in table if r[5] == 2 and r[6] > 0]
+    for r in sorted(card, key=lambda r: (-r[6], r[0], r[1])):
+        if int(r[0]) in used or int(r[1]) in used:
+            continue
+        total += r[6]
+        used.update((int(r[0]), int(r[1])))
+    assert greedy_cardinal_bound(table, len(table), 10) == total
