@@ -215,8 +215,11 @@ def test_child_conflicts_match_testing_every_pair(case, R):
 @given(
     st.lists(
         st.tuples(
-            st.integers(0, 5), st.integers(1, 4), st.sampled_from([0, 1, 2]),
-            st.sampled_from([0.0, 0.5, 1.0, 2.0]), st.sampled_from([0.0, 1.0, 3.0]),
+            st.integers(0, 5),
+            st.integers(1, 4),
+            st.sampled_from([0, 1, 2]),
+            st.sampled_from([0.0, 0.5, 1.0, 2.0]),
+            st.sampled_from([0.0, 1.0, 3.0]),
         ),  # fmt: skip
         min_size=1,
         max_size=12,
