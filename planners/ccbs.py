@@ -50,6 +50,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from numba import njit
 
 from planners.geometry import (
     C_A1,
@@ -74,11 +75,9 @@ from planners.graph import Graph, Grid, Roadmap, build_graph
 from planners.plan import Plan
 from planners.sipp import (
     _NO_CONSTRAINTS,
-    Constraint,
     Distances,
     Path,
     Workspace,
-    constraint_array,
     sipp,
 )
 
@@ -162,12 +161,11 @@ class CCBSResult:
 @dataclass(slots=True)
 class _ConflictInfo:
     """What a conflict between two given paths needs more than once: the negative
-    constraints of each side (tuples, and arrays for SIPP) and the paths found while
-    classifying it: (side, id of the agent's constraint tuple then) -> (that tuple, path);
-    the same two paths can meet in nodes that constrain the agents differently."""
+    constraints of each side (constraint arrays) and the paths found while classifying
+    it: (side, id of the agent's constraint array then) -> (that array, path); the same
+    two paths can meet in nodes that constrain the agents differently."""
 
-    neg: tuple
-    neg_arr: tuple
+    neg: tuple[np.ndarray, np.ndarray]
     cache: dict = field(default_factory=dict)
 
 
@@ -177,9 +175,8 @@ class _Node:
     #: per agent, its path's id in the search's path arena
     pids: np.ndarray
     cost: float
-    #: per agent, all constraints on it at this node (tuples shared with the parent)
-    cons: list[tuple[Constraint, ...]]
-    #: the same as constraint arrays (what SIPP reads; shared with the parent likewise)
+    #: per agent, all constraints on it at this node as a constraint array (what SIPP
+    #: reads; shared with the parent where unchanged, so its identity marks a change)
     arrs: list[np.ndarray]
     #: the first conflict of every colliding pair, one row each (columns C_A1 .. C_OVER)
     table: np.ndarray
@@ -252,6 +249,101 @@ class _Problem:
         self.extent_h = np.ascontiguousarray(ext[:, :, 1])
 
 
+#: branching rules as the constraint kernel's codes
+_BRANCHING_CODE = {"stay": 0, "delta": 1, "reference": 2}
+
+
+@njit(cache=True)
+def _move_index(indptr, targets, u, v):
+    """CSR index of the move u -> v (targets sorted per vertex), -1 if there is none."""
+    lo, hi = indptr[u], indptr[u + 1]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if targets[mid] < v:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo if lo < indptr[u + 1] and targets[lo] == v else -1
+
+
+@njit(cache=True)
+def _put(out, r, agent, u, v, t1, t2, positive, e, stay):
+    out[r, 0] = agent
+    out[r, 1] = u
+    out[r, 2] = v
+    out[r, 3] = t1
+    out[r, 4] = t2
+    out[r, 5] = positive
+    out[r, 6] = e
+    out[r, 7] = stay
+
+
+@njit(cache=True)
+def _side_rows(me, vm, tm, i_me, vo, to, i_other, end_me, cs, ce, mode, gamma, indptr, targets):
+    """Constraint rows (one per row, fields in Constraint's order) for agent ``me``'s side
+    of a conflict between its action i_me and the other agent's action i_other; see
+    :class:`CCBSConfig` for the rules."""
+    km, ko = vm.shape[0], vo.shape[0]
+    s_me = tm[i_me]
+    u = vm[i_me]
+    v = vm[min(i_me + 1, km - 1)]
+    me_waits = u == v
+    ot_waits = vo[i_other] == vo[min(i_other + 1, ko - 1)]
+    e = -1 if me_waits else _move_index(indptr, targets, u, v)
+    if mode != 2 and me_waits != ot_waits:
+        if me_waits:
+            w_start, w_end = s_me, (INF if i_me == km - 1 else tm[i_me + 1])
+        else:
+            w_start, w_end = to[i_other], (INF if i_other == ko - 1 else to[i_other + 1])
+        if mode == 0:
+            # the mover keeps the reference's constraint (no start while it would still hit
+            # the wait as it is); the waiter may not arrive before the mover has passed and
+            # still be there when its wait now ends (for a parked waiter: its final arrival
+            # comes after the mover has passed). Every plan breaking both collides.
+            out = np.zeros((1, 8))
+            if me_waits:
+                _put(out, 0, me, u, u, ce, w_end, 0.0, -1.0, 1.0)
+            else:
+                _put(out, 0, me, u, v, s_me, end_me, 0.0, e, 0.0)
+            return out
+        if w_end == INF and w_start <= cs - EPS:
+            # the waiter is parked at its goal since before the mover comes by: either it
+            # stays parked from cs on (then the move collides for every later start: forbid
+            # it from now on) or its final arrival is at cs or later
+            out = np.zeros((1, 8))
+            if me_waits:
+                _put(out, 0, me, u, u, cs, INF, 1.0, -1.0, 0.0)
+            else:
+                _put(out, 0, me, u, v, s_me, INF, 0.0, e, 0.0)
+            return out
+        delta = min(gamma * (ce - cs), w_end - cs)
+        if me_waits:
+            a, b = indptr[u], indptr[u + 1]
+            out = np.zeros((1 + b - a, 8))
+            _put(out, 0, me, u, u, cs + delta, ce, 0.0, -1.0, 0.0)
+            for k in range(a, b):
+                _put(out, 1 + k - a, me, u, targets[k], cs + delta, ce, 0.0, k, 0.0)
+            return out
+        out = np.zeros((1, 8))
+        _put(out, 0, me, u, v, s_me, s_me + delta, 0.0, e, 0.0)
+        return out
+    out = np.zeros((1, 8))
+    _put(out, 0, me, u, v, s_me, end_me, 0.0, e, 0.0)
+    return out
+
+
+@njit(cache=True)
+def negative_rows(a1, v1, t1, i1, a2, v2, t2, i2, geo, mode, gamma, ip1, tg1, ip2, tg2):
+    """Both sides' negative constraints of a conflict of agents a1 < a2 at actions i1, i2
+    (paths as vertices and times); ``geo`` is the pair's conflict_geometry."""
+    end1, end2, cs, ce = geo
+    if math.isnan(end1) or math.isnan(end2):
+        raise AssertionError("a conflict between actions that do not collide")
+    rows1 = _side_rows(a1, v1, t1, i1, v2, t2, i2, end1, cs, ce, mode, gamma, ip1, tg1)
+    rows2 = _side_rows(a2, v2, t2, i2, v1, t1, i1, end2, cs, ce, mode, gamma, ip2, tg2)
+    return rows1, rows2
+
+
 class CCBS:
     """One CCBS search; use :func:`ccbs` unless you need the object."""
 
@@ -263,6 +355,7 @@ class CCBS:
         self.arena = _PathArena()
         #: per pair of path ids (lower agent first) with a conflict: its _ConflictInfo
         self.info: dict[tuple[int, int], _ConflictInfo] = {}
+        self.branching = _BRANCHING_CODE[config.branching]
 
     # ------------------------------------------------------------- low level
     def _plan(self, agent: int, constraints: np.ndarray) -> Path:
@@ -304,69 +397,15 @@ class CCBS:
         if info is None:
             pa, pb = node.paths[a1], node.paths[a2]
             R, H = self.p.extent[a1][a2]
-            geo = conflict_geometry(pa.pos, pa.times, i1, pb.pos, pb.times, i2, R, H)
-            neg = (
-                tuple(self._constraints_for(node.paths, (a1, a2, i1, i2), geo)),
-                tuple(self._constraints_for(node.paths, (a2, a1, i2, i1), geo)),
-            )
-            info = _ConflictInfo(neg, (constraint_array(neg[0]), constraint_array(neg[1])))
+            g1, g2 = self.p.graphs[a1], self.p.graphs[a2]
+            neg = negative_rows(
+                a1, pa.vertices, pa.times, i1, a2, pb.vertices, pb.times, i2,
+                conflict_geometry(pa.pos, pa.times, i1, pb.pos, pb.times, i2, R, H),
+                self.branching, self.cfg.gamma, g1.indptr, g1.targets, g2.indptr, g2.targets,
+            )  # fmt: skip
+            info = _ConflictInfo(neg)
             self.info[key] = info
         return info
-
-    def _constraints_for(
-        self, paths: list[Path], conflict: tuple[int, int, int, int], geo: tuple
-    ) -> list[Constraint]:
-        """The negative constraint(s) for one side of a conflict, given as (me, other,
-        my action, other's action); ``geo`` is its
-        :func:`~planners.geometry.conflict_geometry` (for the pair in agent order)."""
-        me, other, i_me, i_other = conflict
-        end_me = geo[0] if me < other else geo[1]
-        if math.isnan(end_me):
-            raise AssertionError("a conflict between actions that do not collide")
-        act_me = _times(paths[me].times, i_me)
-        act_ot = _times(paths[other].times, i_other)
-        vm = paths[me].vertices
-        vo = paths[other].vertices
-        u_me = int(vm[i_me])
-        v_me = int(vm[min(i_me + 1, len(vm) - 1)])
-        me_waits = u_me == v_me
-        ot_waits = vo[i_other] == vo[min(i_other + 1, len(vo) - 1)]
-        g = self.p.graphs[me]
-        if self.cfg.branching != "reference" and me_waits != ot_waits:
-            waiter = act_me if me_waits else act_ot
-            cs, ce = geo[2], geo[3]
-            if self.cfg.branching == "stay":
-                # the mover keeps the reference's constraint (no start while it would still
-                # hit the wait as it is); the waiter may not arrive before the mover has
-                # passed and still be there when its wait now ends (for a parked waiter:
-                # its final arrival comes after the mover has passed). Every plan breaking
-                # both collides, so the split is sound.
-                if me_waits:
-                    return [Constraint(me, u_me, u_me, ce, waiter[1], stay=True)]
-                e = g.edge_index(u_me, v_me)
-                return [Constraint(me, u_me, v_me, act_me[0], end_me, e=e)]
-            if waiter[1] == INF and waiter[0] <= cs - EPS:
-                # the waiter is parked at its goal since before the mover comes by: either
-                # it stays parked from cs on (then the move collides for every later start:
-                # forbid it from now on) or its final arrival is at cs or later
-                if me_waits:
-                    return [Constraint(me, u_me, u_me, cs, INF, True)]
-                e = g.edge_index(u_me, v_me)
-                return [Constraint(me, u_me, v_me, act_me[0], INF, e=e)]
-            delta = min(self.cfg.gamma * (ce - cs), waiter[1] - cs)
-            if me_waits:
-                cons = [Constraint(me, u_me, u_me, cs + delta, ce)]
-                a = int(g.indptr[u_me])
-                cons.extend(
-                    Constraint(me, u_me, int(w), cs + delta, ce, e=a + k)
-                    for k, w in enumerate(g.out(u_me)[0])
-                )
-                return cons
-            e = g.edge_index(u_me, v_me)
-            return [Constraint(me, u_me, v_me, act_me[0], act_me[0] + delta, e=e)]
-        end = end_me
-        e = -1 if me_waits else g.edge_index(u_me, v_me)
-        return [Constraint(me, u_me, v_me, act_me[0], end, e=e)]
 
     def _classify(self, node: _Node, r: int) -> bool:
         """Set row r's kind and cost rise in the context of ``node``; False when neither
@@ -377,8 +416,8 @@ class CCBS:
         costs = []
         for side in (0, 1):
             agent = int(row[C_A1 + side])
-            path = self._plan(agent, np.concatenate((node.arrs[agent], info.neg_arr[side])))
-            base = node.cons[agent]
+            base = node.arrs[agent]
+            path = self._plan(agent, np.concatenate((base, info.neg[side])))
             info.cache[side, id(base)] = (base, path)
             costs.append(path.cost - paths[agent].cost)
         d1, d2 = costs
@@ -452,7 +491,6 @@ class CCBS:
             paths,
             pids,
             float(sum(x.cost for x in paths)),
-            [()] * p.n,
             [_NO_CONSTRAINTS] * p.n,
             self._root_table(paths),
         )
@@ -505,30 +543,30 @@ class CCBS:
     def _children(self, node: _Node, r: int) -> list[_Node]:
         paths = node.paths
         row = node.table[r]
-        info = self._info(node, row)
-        neg = info.neg
+        neg = (info := self._info(node, row)).neg
         agents = (int(row[C_A1]), int(row[C_A2]))
         acts = (int(row[C_I1]), int(row[C_I2]))
-        positives: list[Constraint | None] = [None, None]
+        positives: list[np.ndarray | None] = [None, None]
         if self.cfg.use_disjoint_splitting:
-            n_pos = [sum(1 for x in node.cons[a] if x.positive) for a in agents]
+            n_pos = [int(np.count_nonzero(node.arrs[a][:, _POSITIVE])) for a in agents]
             moves = [
                 paths[a].vertices[i] != paths[a].vertices[min(i + 1, len(paths[a].vertices) - 1)]
                 for a, i in zip(agents, acts)
             ]
+            # the other side gets the first negative constraint made positive
             if moves[0] and n_pos[1] > n_pos[0]:
-                positives[1] = neg[0][0].as_positive()
+                positives[1] = _as_positive(neg[0][0])
             elif moves[1]:
-                positives[0] = neg[1][0].as_positive()
+                positives[0] = _as_positive(neg[1][0])
             elif moves[0]:
-                positives[1] = neg[0][0].as_positive()
+                positives[1] = _as_positive(neg[0][0])
         fresh_kind = -1 if self.cfg.use_cardinal else 0
         arena = self.arena
         children = []
         for side in (0, 1):
             agent = agents[side]
-            base = node.cons[agent]
-            arr = np.concatenate((node.arrs[agent], info.neg_arr[side]))
+            base = node.arrs[agent]
+            arr = np.concatenate((base, neg[side]))
             cached = info.cache.get((side, id(base)))
             if cached is not None and cached[0] is base:
                 path = cached[1]
@@ -536,23 +574,17 @@ class CCBS:
                 path = self._plan(agent, arr)
             if math.isinf(path.cost):
                 continue
-            cons = list(node.cons)
             arrs = list(node.arrs)
-            cons[agent] = base + neg[side]
             arrs[agent] = arr
             n_new = len(neg[side])
             positive = positives[side]
             if positive is not None:
-                if not _satisfies(paths[positive.agent], positive):
+                pa = int(positive[0])
+                if not _satisfies(paths[pa], positive):
                     continue
-                pa = positive.agent
-                merged = _add_landmark(cons[pa], positive)
-                if len(merged) > len(cons[pa]):
-                    arrs[pa] = np.concatenate((arrs[pa], constraint_array((positive,))))
-                elif merged is not cons[pa]:
-                    arrs[pa] = constraint_array(merged)
-                n_new += len(merged) - len(cons[pa])
-                cons[pa] = merged
+                merged = _add_landmark(arrs[pa], positive)
+                n_new += len(merged) - len(arrs[pa])
+                arrs[pa] = merged
             new_paths = list(paths)
             new_paths[agent] = path
             pids = node.pids.copy()
@@ -576,7 +608,6 @@ class CCBS:
                 new_paths,
                 pids,
                 node.cost - paths[agent].cost + path.cost,
-                cons,
                 arrs,
                 table,
                 0.0,
@@ -597,16 +628,21 @@ class CCBS:
         return Plan(tuple(self.p.names), tuple(wps), tuple(self.p.shapes))
 
 
-def _times(times: np.ndarray, i: int) -> tuple[float, float]:
-    """(start, end) time of action i of a path (the last one, parked, ends at inf)."""
-    if i == len(times) - 1:
-        return float(times[i]), INF
-    return float(times[i]), float(times[i + 1])
+#: columns of a constraint array (fields of planners.sipp.Constraint)
+_U, _V, _T1, _T2, _POSITIVE = 1, 2, 3, 4, 5
 
 
-def _add_landmark(cons: tuple[Constraint, ...], new: Constraint) -> tuple[Constraint, ...]:
-    """An agent's constraints with the positive ``new`` added where that keeps its
-    landmarks exact for SIPP, which meets them one after another in window order.
+def _as_positive(row: np.ndarray) -> np.ndarray:
+    """A constraint row made positive (the agent must make that move)."""
+    out = row.copy()
+    out[_POSITIVE] = 1.0
+    return out
+
+
+def _add_landmark(arr: np.ndarray, new: np.ndarray) -> np.ndarray:
+    """An agent's constraint array with the positive row ``new`` added where that keeps
+    its landmarks exact for SIPP, which meets them one after another in window order
+    (``arr`` itself when ``new`` is left out or implied).
 
     Each positive constraint only asks for *some* start of its move inside its window, so
     two positives on the same move with nested windows are met by one move: the outer one
@@ -614,33 +650,32 @@ def _add_landmark(cons: tuple[Constraint, ...], new: Constraint) -> tuple[Constr
     could be met in either order, or by one move, which the ordered search does not see;
     then ``new`` is left out. Leaving out a disjoint-splitting positive keeps the split
     sound (the child only loses pruning), so the search stays optimal."""
-    overlapping = [
-        i
-        for i, c in enumerate(cons)
-        if c.positive and c.u != c.v and max(c.t1, new.t1) <= min(c.t2, new.t2) + EPS
-    ]
-    if not overlapping:
-        return cons + (new,)
+    t1, t2 = new[_T1], new[_T2]
+    overlapping = np.flatnonzero(
+        (arr[:, _POSITIVE] != 0.0)
+        & (arr[:, _U] != arr[:, _V])
+        & (np.maximum(arr[:, _T1], t1) <= np.minimum(arr[:, _T2], t2) + EPS)
+    )
+    if len(overlapping) == 0:
+        return np.concatenate((arr, new[None]))
     if len(overlapping) == 1:
-        old = cons[overlapping[0]]
-        if (old.u, old.v) == (new.u, new.v):
-            if new.t1 - EPS <= old.t1 and old.t2 <= new.t2 + EPS:
-                return cons  # old is inside new: new adds nothing
-            if old.t1 - EPS <= new.t1 and new.t2 <= old.t2 + EPS:
-                i = overlapping[0]
-                return cons[:i] + cons[i + 1 :] + (new,)  # new is inside old: old is implied
-    return cons
+        i = int(overlapping[0])
+        old = arr[i]
+        if old[_U] == new[_U] and old[_V] == new[_V]:
+            if t1 - EPS <= old[_T1] and old[_T2] <= t2 + EPS:
+                return arr  # old is inside new: new adds nothing
+            if old[_T1] - EPS <= t1 and t2 <= old[_T2] + EPS:
+                # new is inside old: old is implied
+                return np.concatenate((arr[:i], arr[i + 1 :], new[None]))
+    return arr
 
 
-def _satisfies(path: Path, positive: Constraint) -> bool:
-    v = path.vertices
-    t = path.times
-    for i in range(len(v) - 1):
-        if v[i] == positive.u and v[i + 1] == positive.v:
-            dep = t[i]  # waits are explicit nodes, so a move departs at its node's time
-            if positive.t1 - EPS <= dep < positive.t2:
-                return True
-    return False
+def _satisfies(path: Path, positive: np.ndarray) -> bool:
+    """Whether the path starts the positive constraint's move inside its window."""
+    v, t = path.vertices, path.times
+    # waits are explicit nodes, so a move departs at its node's time
+    dep = t[:-1][(v[:-1] == positive[_U]) & (v[1:] == positive[_V])]
+    return bool(np.any((positive[_T1] - EPS <= dep) & (dep < positive[_T2])))
 
 
 def ccbs(

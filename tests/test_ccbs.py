@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 import planners
 from planners import CCBSConfig, Grid, Shape, ccbs, validate
-from planners.sipp import Constraint
+from planners.sipp import Constraint, constraint_array
 from tests.conftest import CCBS_DATA
 
 # -------------------------------------------------------------------- reference rows
@@ -96,7 +96,13 @@ def test_sipp_ties_do_not_depend_on_rounding(ccbs_data):
 
 
 def test_landmarks_are_added_only_where_the_ordered_search_is_exact():
-    add = sys.modules["planners.ccbs"]._add_landmark
+    mod = sys.modules["planners.ccbs"]
+
+    def add(cons, new):
+        out = mod._add_landmark(constraint_array(cons), constraint_array((new,))[0])
+        return tuple(Constraint(int(r[0]), int(r[1]), int(r[2]), r[3], r[4], bool(r[5]))
+                     for r in out)  # fmt: skip
+
     neg = Constraint(0, 5, 5, 0.0, 1.0)
     outer = Constraint(0, 1, 2, 1.0, 9.0, True)
     inner = Constraint(0, 1, 2, 2.0, 3.0, True)
