@@ -41,6 +41,7 @@ agent's start over its own unsafe interval loses no solution.
 
 from __future__ import annotations
 
+import gc
 import heapq
 import itertools
 import math
@@ -471,11 +472,19 @@ class CCBS:
         status, the plan and the stats."""
         t0 = time.perf_counter()
         self.deadline = t0 + self.cfg.time_limit
+        # the search makes no reference cycles (nodes, paths and arrays form a tree), so
+        # reference counting frees everything; the cyclic collector would only rescan
+        # the ever larger set of live nodes (5-10% of the time on long searches)
+        collecting = gc.isenabled()
+        gc.disable()
         try:
             return self._solve(t0)
         except TimeLimitReached:
             self.stats.runtime_s = time.perf_counter() - t0
             return CCBSResult("time_limit", None, None, self.stats)
+        finally:
+            if collecting:
+                gc.enable()
 
     def _solve(self, t0: float) -> CCBSResult:
         p = self.p
