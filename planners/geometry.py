@@ -227,8 +227,9 @@ def offset_interval(a0, a1, da, b0, b1, db, R, H):
     scale = max(abs(m00), abs(m01), abs(m10), abs(m11))
     lo = INF
     hi = -INF
-    if scale == 0.0:
-        # no horizontal motion at all (both move vertically): constant horizontal gap
+    if scale <= 1e-100:
+        # no horizontal motion (both move vertically; a drift below 1e-100 units per
+        # second is none, and would underflow the rank test below): constant gap
         if cx * cx + cy * cy >= R * R or _area(px, py, n) <= 1e-14:
             return math.nan, math.nan
         for k in range(n):
@@ -343,15 +344,42 @@ def first_conflict(pa, ta, pb, tb, R, H):
 
 
 @njit(cache=True)
+def _closest_xy2(pa, i, i1, sa, ea, pb, j, j1, sb, eb, lo, hi):
+    """Smallest squared horizontal distance during [lo, hi] between action i of path a
+    (from node i to node i1, over [sa, ea]) and action j of path b; both move straight at
+    constant speed, so this is a clamped quadratic."""
+    vax = vay = vbx = vby = 0.0
+    if i1 != i:
+        vax = (pa[i1, 0] - pa[i, 0]) / (ea - sa)
+        vay = (pa[i1, 1] - pa[i, 1]) / (ea - sa)
+    if j1 != j:
+        vbx = (pb[j1, 0] - pb[j, 0]) / (eb - sb)
+        vby = (pb[j1, 1] - pb[j, 1]) / (eb - sb)
+    dx = pa[i, 0] + vax * (lo - sa) - pb[j, 0] - vbx * (lo - sb)
+    dy = pa[i, 1] + vay * (lo - sa) - pb[j, 1] - vby * (lo - sb)
+    wx = vax - vbx
+    wy = vay - vby
+    ww = wx * wx + wy * wy
+    if ww > 0.0:  # some motion, so hi is finite
+        s = -(dx * wx + dy * wy) / ww
+        s = min(max(s, 0.0), hi - lo)
+        dx += wx * s
+        dy += wy * s
+    return dx * dx + dy * dy
+
+
+@njit(cache=True)
 def _first_conflict_after(pa, ta, pb, tb, R, H, skip_a, skip_b):
     """:func:`first_conflict`, not testing actions of a that end by ``skip_a`` or actions
-    of b that end by ``skip_b`` (a prefix already known to be free of conflicts)."""
+    of b that end by ``skip_b`` (a prefix already known to be free of conflicts).
+
+    Action pairs that overlap in time are tested exactly only when their closest
+    horizontal approach during the overlap comes within R (a collision needs that)."""
     ka = pa.shape[0]
     kb = pb.shape[0]
+    near = (R + 1e-9) * (R + 1e-9)
     i = 0
     j = 0
-    a1 = np.empty(3)
-    b1 = np.empty(3)
     while True:
         ia_last = i == ka - 1
         ib_last = j == kb - 1
@@ -359,33 +387,14 @@ def _first_conflict_after(pa, ta, pb, tb, R, H, skip_a, skip_b):
         sb = tb[j]
         ea = INF if ia_last else ta[i + 1]
         eb = INF if ib_last else tb[j + 1]
-        if ia_last:
-            for k in range(3):
-                a1[k] = pa[i, k]
-        else:
-            for k in range(3):
-                a1[k] = pa[i + 1, k]
-        if ib_last:
-            for k in range(3):
-                b1[k] = pb[j, k]
-        else:
-            for k in range(3):
-                b1[k] = pb[j + 1, k]
-        # overlap of the time windows with positive length, then a cheap distance bound
-        if min(ea, eb) - max(sa, sb) > EPS and ea > skip_a and eb > skip_b:
-            lim = R
-            if not ia_last:
-                lim += math.sqrt(
-                    (a1[0] - pa[i, 0]) ** 2 + (a1[1] - pa[i, 1]) ** 2 + (a1[2] - pa[i, 2]) ** 2
-                )
-            if not ib_last:
-                lim += math.sqrt(
-                    (b1[0] - pb[j, 0]) ** 2 + (b1[1] - pb[j, 1]) ** 2 + (b1[2] - pb[j, 2]) ** 2
-                )
-            dx = pa[i, 0] - pb[j, 0]
-            dy = pa[i, 1] - pb[j, 1]
-            if dx * dx + dy * dy < lim * lim:
-                if actions_collide(pa[i], a1, sa, ea - sa, pb[j], b1, sb, eb - sb, R, H):
+        lo = max(sa, sb)
+        hi = min(ea, eb)
+        # overlap of the time windows with positive length, then the closest approach
+        if hi - lo > EPS and ea > skip_a and eb > skip_b:
+            i1 = i if ia_last else i + 1
+            j1 = j if ib_last else j + 1
+            if _closest_xy2(pa, i, i1, sa, ea, pb, j, j1, sb, eb, lo, hi) < near:
+                if actions_collide(pa[i], pa[i1], sa, ea - sa, pb[j], pb[j1], sb, eb - sb, R, H):
                     return i, j
         if ia_last and ib_last:
             return -1, -1

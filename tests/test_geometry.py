@@ -80,8 +80,10 @@ def test_static_window_matches_sampling(p0, p1, d, q, R, H):
         return
     step = t[1] - t[0]
     assert not inside[(t < t_in - step) | (t > t_out + step)].any()
+    # inside the window every sample collides, however shallow (the kernel counts any
+    # overlap deeper than GEOM_TOL, finer than the margin used above)
     core = (t > t_in + 2 * step) & (t < t_out - 2 * step)
-    assert inside[core].all()
+    assert ((dxy < R) & (dz < H))[core].all()
 
 
 def test_touching_is_not_a_collision():
