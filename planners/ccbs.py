@@ -256,7 +256,11 @@ _BRANCHING_CODE = {"stay": 0, "delta": 1, "reference": 2}
 
 @njit(cache=True)
 def _move_index(indptr, targets, u, v):
-    """CSR index of the move u -> v (targets sorted per vertex), -1 if there is none."""
+    """CSR index of the move u -> v (targets sorted per vertex), -1 if there is none.
+
+    The same search as planners.sipp's ``_find_edge``, written again on purpose: numba's
+    on-disk cache only notices changes to the file a kernel is defined in, so a cached
+    kernel that called into sipp.py would keep running a stale copy of it."""
     lo, hi = indptr[u], indptr[u + 1]
     while lo < hi:
         mid = (lo + hi) // 2
@@ -269,6 +273,7 @@ def _move_index(indptr, targets, u, v):
 
 @njit(cache=True)
 def _put(out, r, agent, u, v, t1, t2, positive, e, stay):
+    """Write row r of a constraint array (fields in Constraint's order)."""
     out[r, 0] = agent
     out[r, 1] = u
     out[r, 2] = v
@@ -277,6 +282,14 @@ def _put(out, r, agent, u, v, t1, t2, positive, e, stay):
     out[r, 5] = positive
     out[r, 6] = e
     out[r, 7] = stay
+
+
+@njit(cache=True)
+def _one(agent, u, v, t1, t2, positive, e, stay):
+    """A constraint array of one row."""
+    out = np.empty((1, 8))
+    _put(out, 0, agent, u, v, t1, t2, positive, e, stay)
+    return out
 
 
 @njit(cache=True)
@@ -291,45 +304,35 @@ def _side_rows(me, vm, tm, i_me, vo, to, i_other, end_me, cs, ce, mode, gamma, i
     me_waits = u == v
     ot_waits = vo[i_other] == vo[min(i_other + 1, ko - 1)]
     e = -1 if me_waits else _move_index(indptr, targets, u, v)
-    if mode != 2 and me_waits != ot_waits:
+    if mode == 2 or me_waits == ot_waits:
+        return _one(me, u, v, s_me, end_me, 0.0, e, 0.0)
+    if me_waits:
+        w_start, w_end = s_me, (INF if i_me == km - 1 else tm[i_me + 1])
+    else:
+        w_start, w_end = to[i_other], (INF if i_other == ko - 1 else to[i_other + 1])
+    if mode == 0:
+        # the mover keeps the reference's constraint (no start while it would still hit the
+        # wait as it is); the waiter may not arrive before the mover has passed and still be
+        # there when its wait now ends (for a parked waiter: its final arrival comes after
+        # the mover has passed). Every plan breaking both collides.
         if me_waits:
-            w_start, w_end = s_me, (INF if i_me == km - 1 else tm[i_me + 1])
-        else:
-            w_start, w_end = to[i_other], (INF if i_other == ko - 1 else to[i_other + 1])
-        if mode == 0:
-            # the mover keeps the reference's constraint (no start while it would still hit
-            # the wait as it is); the waiter may not arrive before the mover has passed and
-            # still be there when its wait now ends (for a parked waiter: its final arrival
-            # comes after the mover has passed). Every plan breaking both collides.
-            out = np.zeros((1, 8))
-            if me_waits:
-                _put(out, 0, me, u, u, ce, w_end, 0.0, -1.0, 1.0)
-            else:
-                _put(out, 0, me, u, v, s_me, end_me, 0.0, e, 0.0)
-            return out
-        if w_end == INF and w_start <= cs - EPS:
-            # the waiter is parked at its goal since before the mover comes by: either it
-            # stays parked from cs on (then the move collides for every later start: forbid
-            # it from now on) or its final arrival is at cs or later
-            out = np.zeros((1, 8))
-            if me_waits:
-                _put(out, 0, me, u, u, cs, INF, 1.0, -1.0, 0.0)
-            else:
-                _put(out, 0, me, u, v, s_me, INF, 0.0, e, 0.0)
-            return out
-        delta = min(gamma * (ce - cs), w_end - cs)
+            return _one(me, u, u, ce, w_end, 0.0, -1.0, 1.0)
+        return _one(me, u, v, s_me, end_me, 0.0, e, 0.0)
+    if w_end == INF and w_start <= cs - EPS:
+        # the waiter is parked at its goal since before the mover comes by: either it stays
+        # parked from cs on (then the move collides for every later start: forbid it from
+        # now on) or its final arrival is at cs or later
         if me_waits:
-            a, b = indptr[u], indptr[u + 1]
-            out = np.zeros((1 + b - a, 8))
-            _put(out, 0, me, u, u, cs + delta, ce, 0.0, -1.0, 0.0)
-            for k in range(a, b):
-                _put(out, 1 + k - a, me, u, targets[k], cs + delta, ce, 0.0, k, 0.0)
-            return out
-        out = np.zeros((1, 8))
-        _put(out, 0, me, u, v, s_me, s_me + delta, 0.0, e, 0.0)
-        return out
-    out = np.zeros((1, 8))
-    _put(out, 0, me, u, v, s_me, end_me, 0.0, e, 0.0)
+            return _one(me, u, u, cs, INF, 1.0, -1.0, 0.0)
+        return _one(me, u, v, s_me, INF, 0.0, e, 0.0)
+    delta = min(gamma * (ce - cs), w_end - cs)
+    if not me_waits:
+        return _one(me, u, v, s_me, s_me + delta, 0.0, e, 0.0)
+    a, b = indptr[u], indptr[u + 1]
+    out = np.empty((1 + b - a, 8))
+    _put(out, 0, me, u, u, cs + delta, ce, 0.0, -1.0, 0.0)
+    for k in range(a, b):
+        _put(out, 1 + k - a, me, u, targets[k], cs + delta, ce, 0.0, k, 0.0)
     return out
 
 
