@@ -442,7 +442,7 @@ class CCBS:
         if self.cfg.hlh_type == 0 or len(table) == 0:
             return 0.0
         if self.cfg.hlh_type == 2:
-            return greedy_cardinal_bound(table, len(table), self.p.n)
+            return greedy_cardinal_bound(table, self.p.n)
         card = table[(table[:, C_KIND] == 2) & (table[:, C_OVER] > 0.0)]
         if len(card) == 0:
             return 0.0

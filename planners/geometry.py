@@ -462,33 +462,25 @@ def child_conflicts(table, a, old, new, pids, pos, times, offs, lens, boxes, R, 
     shared = d - 1  # actions 0 .. shared - 1 are the old path's
     skip = times[sn + d - 1] if d >= 1 else -INF
     rows = table.shape[0]
-    prior_lo = np.full(n, -1, dtype=np.int64)
-    prior_hi = np.full(n, -1, dtype=np.int64)
+    # per other agent: the colliding actions of the pair (lower agent first), -1 if none
+    found_lo = np.full(n, -1, dtype=np.int64)
+    found_hi = np.full(n, -1, dtype=np.int64)
     keep = np.zeros(rows, dtype=np.bool_)
     n_kept = 0
     for r in range(rows):
-        a1 = int(table[r, 0])
-        a2 = int(table[r, 1])
-        if a1 == a:
-            if table[r, 2] < shared:
-                prior_lo[a2] = int(table[r, 2])
-                prior_hi[a2] = int(table[r, 3])
-        elif a2 == a:
-            if table[r, 3] < shared:
-                prior_lo[a1] = int(table[r, 2])
-                prior_hi[a1] = int(table[r, 3])
-        else:
+        a1 = int(table[r, C_A1])
+        a2 = int(table[r, C_A2])
+        mine = table[r, C_I1] if a1 == a else table[r, C_I2]
+        if a1 != a and a2 != a:
             keep[r] = True
             n_kept += 1
-    found_lo = prior_lo.copy()
-    found_hi = prior_hi.copy()
-    n_new = 0
+        elif mine < shared:  # inside the unchanged prefix: still the pair's first conflict
+            other = a2 if a1 == a else a1
+            found_lo[other] = int(table[r, C_I1])
+            found_hi[other] = int(table[r, C_I2])
     bn = boxes[new]
     for k in range(n):
-        if k == a:
-            continue
-        if prior_lo[k] >= 0:
-            n_new += 1
+        if k == a or found_lo[k] >= 0:
             continue
         p = pids[k]
         bk = boxes[p]
@@ -522,11 +514,9 @@ def child_conflicts(table, a, old, new, pids, pos, times, offs, lens, boxes, R, 
                 skip,
                 -INF,
             )
-        if x >= 0:
-            found_lo[k] = x
-            found_hi[k] = y
-            n_new += 1
-    out = np.empty((n_kept + n_new, 7))
+        found_lo[k] = x
+        found_hi[k] = y
+    out = np.empty((n_kept + np.count_nonzero(found_lo >= 0), N_CONFLICT_FIELDS))
     w = 0
     for r in range(rows):
         if keep[r]:
@@ -535,18 +525,15 @@ def child_conflicts(table, a, old, new, pids, pos, times, offs, lens, boxes, R, 
     for k in range(n):
         if found_lo[k] < 0:
             continue
-        if k < a:
-            a1, a2 = k, a
-        else:
-            a1, a2 = a, k
+        a1, a2 = min(a, k), max(a, k)
         i1, i2 = found_lo[k], found_hi[k]
-        out[w, 0] = a1
-        out[w, 1] = a2
-        out[w, 2] = i1
-        out[w, 3] = i2
-        out[w, 4] = min(times[offs[pids[a1]] + i1], times[offs[pids[a2]] + i2])
-        out[w, 5] = fresh_kind
-        out[w, 6] = 0.0
+        out[w, C_A1] = a1
+        out[w, C_A2] = a2
+        out[w, C_I1] = i1
+        out[w, C_I2] = i2
+        out[w, C_T] = min(times[offs[pids[a1]] + i1], times[offs[pids[a2]] + i2])
+        out[w, C_KIND] = fresh_kind
+        out[w, C_OVER] = 0.0
         w += 1
     return out, n_kept
 
@@ -554,56 +541,52 @@ def child_conflicts(table, a, old, new, pids, pos, times, offs, lens, boxes, R, 
 @njit(cache=True)
 def choose_conflict(table):
     """Row of the conflict to split: the highest kind; among cardinal ones the largest
-    cost rise, then the latest; otherwise the latest (the first such row on ties)."""
-    best = -1
-    for r in range(table.shape[0]):
-        if best < 0:
-            best = r
-            continue
-        kr, kb = table[r, 5], table[best, 5]
+    cost rise, then the latest; otherwise the latest (the first such row on ties). The
+    table must have a row."""
+    best = 0
+    for r in range(1, table.shape[0]):
+        kr, kb = table[r, C_KIND], table[best, C_KIND]
         if kr != kb:
             if kr > kb:
                 best = r
             continue
-        if kr == 2 and table[r, 6] != table[best, 6]:
-            if table[r, 6] > table[best, 6]:
+        if kr == 2 and table[r, C_OVER] != table[best, C_OVER]:
+            if table[r, C_OVER] > table[best, C_OVER]:
                 best = r
             continue
-        if table[r, 4] > table[best, 4]:
+        if table[r, C_T] > table[best, C_T]:
             best = r
     return best
 
 
 @njit(cache=True)
-def greedy_cardinal_bound(table, rows, n_agents):
-    """Sum of cost rises over a greedy matching of cardinal conflicts among the first
-    ``rows`` rows (largest rise first, then the lower pair): a lower bound on the extra
-    cost below the node, since matched conflicts share no agent."""
+def greedy_cardinal_bound(table, n_agents):
+    """Sum of cost rises over a greedy matching of the table's cardinal conflicts
+    (largest rise first, then the lower pair): a lower bound on the extra cost below the
+    node, since matched conflicts share no agent."""
     used = np.zeros(n_agents, dtype=np.bool_)
-    taken = np.zeros(rows, dtype=np.bool_)
     total = 0.0
     while True:
         best = -1
-        for r in range(rows):
-            if taken[r] or table[r, 5] != 2 or not table[r, 6] > 0.0:
+        for r in range(table.shape[0]):
+            if table[r, C_KIND] != 2 or not table[r, C_OVER] > 0.0:
                 continue
-            if used[int(table[r, 0])] or used[int(table[r, 1])]:
-                continue
+            if used[int(table[r, C_A1])] or used[int(table[r, C_A2])]:
+                continue  # a matched row has both agents used, so it is skipped too
             if best < 0:
                 best = r
                 continue
-            if table[r, 6] != table[best, 6]:
-                if table[r, 6] > table[best, 6]:
+            if table[r, C_OVER] != table[best, C_OVER]:
+                if table[r, C_OVER] > table[best, C_OVER]:
                     best = r
                 continue
-            if (table[r, 0], table[r, 1]) < (table[best, 0], table[best, 1]):
+            if (table[r, C_A1], table[r, C_A2]) < (table[best, C_A1], table[best, C_A2]):
                 best = r
         if best < 0:
             return total
-        taken[best] = True
-        used[int(table[best, 0])] = True
-        used[int(table[best, 1])] = True
-        total += table[best, 6]
+        used[int(table[best, C_A1])] = True
+        used[int(table[best, C_A2])] = True
+        total += table[best, C_OVER]
 
 
 @njit(cache=True)

@@ -246,4 +246,4 @@ def test_choice_and_greedy_bound_match_their_definitions(rows):
             continue
         total += r[6]
         used.update((int(r[0]), int(r[1])))
-    assert greedy_cardinal_bound(table, len(table), 10) == total
+    assert greedy_cardinal_bound(table, 10) == total
