@@ -76,6 +76,7 @@ from planners.graph import Graph, Grid, Roadmap, build_graph
 from planners.plan import Plan
 from planners.sipp import (
     _NO_CONSTRAINTS,
+    Constraint,
     Distances,
     Path,
     Workspace,
@@ -640,8 +641,10 @@ class CCBS:
         return Plan(tuple(self.p.names), tuple(wps), tuple(self.p.shapes))
 
 
-#: columns of a constraint array (fields of planners.sipp.Constraint)
-_U, _V, _T1, _T2, _POSITIVE = 1, 2, 3, 4, 5
+#: columns of a constraint array (the fields of planners.sipp.Constraint, in order)
+_U, _V, _T1, _T2, _POSITIVE = (
+    Constraint._fields.index(f) for f in ("u", "v", "t1", "t2", "positive")
+)
 
 
 def _as_positive(row: np.ndarray) -> np.ndarray:
