@@ -164,8 +164,9 @@ class CCBSResult:
 class _ConflictInfo:
     """What a conflict between two given paths needs more than once: the negative
     constraints of each side (constraint arrays) and the paths found while classifying
-    it: (side, id of the agent's constraint array then) -> (that array, path); the same
-    two paths can meet in nodes that constrain the agents differently."""
+    it: (side, id of the agent's constraint array then) -> (that array, it with the
+    side's constraints added, path); the same two paths can meet in nodes that constrain
+    the agents differently."""
 
     neg: tuple[np.ndarray, np.ndarray]
     cache: dict = field(default_factory=dict)
@@ -422,8 +423,9 @@ class CCBS:
         for side in (0, 1):
             agent = int(row[C_A1 + side])
             base = node.arrs[agent]
-            path = self._plan(agent, np.concatenate((base, info.neg[side])))
-            info.cache[side, id(base)] = (base, path)
+            arr = np.concatenate((base, info.neg[side]))
+            path = self._plan(agent, arr)
+            info.cache[side, id(base)] = (base, arr, path)
             costs.append(path.cost - paths[agent].cost)
         d1, d2 = costs
         if math.isinf(d1) and math.isinf(d2):
@@ -579,11 +581,11 @@ class CCBS:
         for side in (0, 1):
             agent = agents[side]
             base = node.arrs[agent]
-            arr = np.concatenate((base, neg[side]))
             cached = info.cache.get((side, id(base)))
             if cached is not None and cached[0] is base:
-                path = cached[1]
+                _, arr, path = cached  # re-planned while classifying the conflict here
             else:
+                arr = np.concatenate((base, neg[side]))
                 path = self._plan(agent, arr)
             if math.isinf(path.cost):
                 continue
