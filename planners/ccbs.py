@@ -558,7 +558,8 @@ class CCBS:
     def _children(self, node: _Node, r: int) -> list[_Node]:
         paths = node.paths
         row = node.table[r]
-        neg = (info := self._info(node, row)).neg
+        info = self._info(node, row)
+        neg = info.neg
         agents = (int(row[C_A1]), int(row[C_A2]))
         acts = (int(row[C_I1]), int(row[C_I2]))
         positives: list[np.ndarray | None] = [None, None]
