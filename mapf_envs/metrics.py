@@ -34,9 +34,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from numba import njit
 
 from planners.geometry import Shape
+from planners.jitcache import njit
 from planners.plan import Plan
 
 

@@ -34,8 +34,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from planners.jitcache import njit
 from planners.plan import Plan
 
 FIELDS: tuple[tuple[str, int], ...] = (

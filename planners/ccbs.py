@@ -51,7 +51,6 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from numba import njit
 
 from planners.geometry import (
     C_A1,
@@ -73,6 +72,7 @@ from planners.geometry import (
     path_box,
 )
 from planners.graph import Graph, Grid, Roadmap, build_graph
+from planners.jitcache import njit
 from planners.plan import Plan
 from planners.sipp import (
     _NO_CONSTRAINTS,

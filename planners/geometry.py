@@ -26,7 +26,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+
+from planners.jitcache import njit
 
 #: Offsets and times closer than this (s) are considered equal; a collision window shorter
 #: than this counts as touching, not a collision.

@@ -35,12 +35,12 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from planners.geometry import EPS
 from planners.graph import Graph
+from planners.jitcache import njit
 
 INF = math.inf
 

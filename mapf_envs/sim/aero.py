@@ -14,7 +14,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from mapf_envs.sim.params import (
     P_DRAG_XY,
@@ -32,6 +31,7 @@ from mapf_envs.sim.params import (
     P_MASS,
     P_PROP_R,
 )
+from planners.jitcache import njit
 
 
 @njit(cache=True, inline="always")

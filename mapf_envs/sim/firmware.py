@@ -89,7 +89,6 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 
 import numpy as np
-from numba import njit
 
 from mapf_envs.commands import (
     FullStateSetpoint,
@@ -114,6 +113,7 @@ from mapf_envs.sim.hl_planner import (
     plan_vertical_coeffs,
     trajectory_eval,
 )
+from planners.jitcache import njit
 
 # --------------------------------------------------------------------------- constants
 MOTOR_POSITIONS = np.array([[0.028, -0.028], [-0.028, -0.028], [-0.028, 0.028], [0.028, 0.028]])

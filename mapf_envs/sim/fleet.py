@@ -45,7 +45,7 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-from numba import njit, prange, types
+from numba import prange, types
 from numba.experimental import structref
 
 from mapf_envs.commands import (
@@ -87,6 +87,7 @@ from mapf_envs.sim.positioning import (
     write_estimate,
     write_estimate_range,
 )
+from planners.jitcache import njit
 
 _COMMAND_TYPES = (
     Takeoff,

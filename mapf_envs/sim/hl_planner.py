@@ -30,7 +30,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from planners.jitcache import njit
 
 TRAJ_MEMORY_BYTES = 4096
 """Size of the firmware's trajectory memory (bytes)."""

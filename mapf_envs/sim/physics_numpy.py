@@ -38,7 +38,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from mapf_envs.sim.aero import downwash_one, ground_effect_gain, quat_rot
 from mapf_envs.sim.params import (
@@ -70,6 +69,7 @@ from mapf_envs.sim.params import (
     CrazyflieParams,
     EffectFlags,
 )
+from planners.jitcache import njit
 
 REASON_NONE = 0
 REASON_FLOOR = 1

@@ -35,7 +35,6 @@ import math
 
 import numpy as np
 import pybullet as pb
-from numba import njit
 
 from mapf_envs.sim.aero import quat_to_matrix
 from mapf_envs.sim.params import (
@@ -61,6 +60,7 @@ from mapf_envs.sim.physics_numpy import (
     compute_wrench,
     motor_update,
 )
+from planners.jitcache import njit
 
 CONTACT_MARGIN = 0.02
 """m, drones closer than this to a surface have their contacts queried from PyBullet."""

@@ -38,7 +38,8 @@ from dataclasses import dataclass
 from statistics import NormalDist
 
 import numpy as np
-from numba import njit
+
+from planners.jitcache import njit
 
 N_NOISE = 10
 """standard normals per update and drone"""

@@ -1,0 +1,192 @@
+"""numba's on-disk cache for this project, keyed by what a kernel really depends on.
+
+numba's own cache stamps a compiled kernel with the file it is defined in, so a kernel that
+calls a kernel of *another* module keeps running the stale copy after that module is edited.
+This module fixes that for the whole project (``planners``, ``mapf_envs``, ``controllers``,
+``real``), so a kernel can live in the module of its concept:
+
+- A kernel's *source stamp* is a hash of its file and of every project module that file
+  imports, transitively (read with :mod:`ast`, so nothing is executed). Editing any of them
+  invalidates the kernel; editing an unrelated module does not.
+- The cache lives in one per-user directory, apart from the sources, so an install into a
+  read-only location still caches:
+  ``$MAPF_ENVS_CACHE_DIR``, else ``$XDG_CACHE_HOME/mapf-envs``, else ``~/.cache/mapf-envs``,
+  then ``numba-<numba version>-py<major.minor>/``, then one folder per source folder. If that
+  directory cannot be written, the system's temporary directory is used instead.
+
+Modules with compiled kernels import ``njit`` from here instead of from numba; that installs
+the locator before their first decorator runs. Functions outside the project are left to
+numba's own locators.
+"""
+
+from __future__ import annotations
+
+import ast
+import functools
+import hashlib
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numba
+from numba.core import caching
+
+#: The top-level packages whose files this locator serves, and which count as dependencies.
+PACKAGES: tuple[str, ...] = ("planners", "mapf_envs", "controllers", "real")
+
+_PROJECT_ROOT = Path(__file__).resolve().parent.parent
+_extra_roots: list[Path] = []
+
+
+def cache_root() -> Path:
+    """The directory all of the project's compiled kernels are cached under (module docstring)."""
+    base = os.environ.get("MAPF_ENVS_CACHE_DIR")
+    if base:
+        root = Path(base)
+    else:
+        xdg = os.environ.get("XDG_CACHE_HOME")
+        root = (Path(xdg) if xdg else Path.home() / ".cache") / "mapf-envs"
+    tag = f"numba-{numba.__version__}-py{sys.version_info.major}.{sys.version_info.minor}"
+    return root / tag
+
+
+def add_root(path: str | Path) -> None:
+    """Serve the kernels of one more package directory ``path`` (its parent holds the package)
+    with this locator; for tests and for users' own packages of kernels."""
+    p = Path(path).resolve()
+    if p not in _extra_roots:
+        _extra_roots.append(p)
+
+
+def _package_dirs() -> list[Path]:
+    return [_PROJECT_ROOT / name for name in PACKAGES] + _extra_roots
+
+
+def _owner(path: Path) -> Path | None:
+    """The served package directory that holds ``path``, or None."""
+    for d in _package_dirs():
+        if path == d or d in path.parents:
+            return d
+    return None
+
+
+def _module_file(top: Path, dotted: str) -> Path | None:
+    """The file of module ``dotted`` (``pkg.sub.mod``) under the folder ``top`` that holds
+    ``pkg``, or None."""
+    base = top.joinpath(*dotted.split("."))
+    for candidate in (base.with_suffix(".py"), base / "__init__.py"):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+@functools.cache
+def _imports(path: Path, mtime_ns: int, size: int) -> tuple[Path, ...]:
+    """The project files that the file ``path`` imports directly (keyed by its stamp so an
+    edit while running is seen)."""
+    owner = _owner(path)
+    if owner is None:
+        return ()
+    top = owner.parent
+    served = {d.name for d in _package_dirs()}
+    try:
+        tree = ast.parse(path.read_bytes(), filename=str(path))
+    except (OSError, SyntaxError):
+        return ()
+    rel = path.relative_to(top).with_suffix("")
+    package = list(rel.parts[:-1])
+    names: list[str] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.extend(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[: len(package) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            names.append(mod)
+            names.extend(f"{mod}.{alias.name}" for alias in node.names)
+    found: list[Path] = []
+    for name in names:
+        if name.split(".")[0] not in served:
+            continue
+        f = _module_file(top, name)
+        if f is not None and f != path:
+            found.append(f.resolve())
+    return tuple(sorted(set(found)))
+
+
+def source_stamp(path: str | Path) -> str:
+    """Hash of the file ``path`` and of every project module it imports, transitively."""
+    start = Path(path).resolve()
+    seen: set[Path] = set()
+    todo = [start]
+    while todo:
+        f = todo.pop()
+        if f in seen:
+            continue
+        seen.add(f)
+        st = f.stat()
+        todo.extend(_imports(f, st.st_mtime_ns, st.st_size))
+    h = hashlib.sha256()
+    for f in sorted(seen):
+        st = f.stat()
+        h.update(str(f).encode())
+        h.update(_file_digest(f, st.st_mtime_ns, st.st_size))
+    return h.hexdigest()
+
+
+@functools.cache
+def _file_digest(path: Path, mtime_ns: int, size: int) -> bytes:
+    return hashlib.sha256(path.read_bytes()).digest()
+
+
+class ProjectCacheLocator(caching._CacheLocator):
+    """numba cache locator for the project's kernels (module docstring)."""
+
+    def __init__(self, py_func, py_file: str, cache_dir: Path) -> None:
+        self._py_file = py_file
+        self._lineno = py_func.__code__.co_firstlineno
+        self._cache_path = str(cache_dir / self.get_suitable_cache_subpath(py_file))
+
+    def get_cache_path(self) -> str:
+        return self._cache_path
+
+    def get_source_stamp(self) -> str:
+        return source_stamp(self._py_file)
+
+    def get_disambiguator(self) -> str:
+        return str(self._lineno)
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        path = Path(py_file)
+        if not path.is_file() or _owner(path.resolve()) is None:
+            return None
+        for cache_dir in (cache_root(), Path(tempfile.gettempdir()) / f"mapf-envs-{os.getuid()}"):
+            self = cls(py_func, py_file, cache_dir)
+            try:
+                self.ensure_cache_path()
+            except OSError:
+                continue
+            return self
+        return None
+
+
+def install() -> None:
+    """Put :class:`ProjectCacheLocator` first in numba's list of locators (idempotent)."""
+    impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl  # renamed in numba 0.61
+    classes = impl._locator_classes
+    if ProjectCacheLocator not in classes:
+        classes.insert(0, ProjectCacheLocator)
+
+
+def njit(*args, **kwargs):
+    """``numba.njit`` with the project's cache locator installed (same arguments)."""
+    install()
+    return numba.njit(*args, **kwargs)
+
+
+install()

@@ -1,0 +1,76 @@
+"""The project's numba cache sees edits in the modules a kernel imports (planners.jitcache)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+from planners import jitcache
+
+RUN = textwrap.dedent(
+    """
+    import sys
+    from planners import jitcache
+    jitcache.add_root(sys.argv[1] + "/jcdemo")
+    sys.path.insert(0, sys.argv[1])
+    from jcdemo.a import outer
+    print(outer(2.0))
+    """
+)
+
+
+def _write_demo(tmp: Path, factor: float) -> None:
+    pkg = tmp / "jcdemo"
+    pkg.mkdir(exist_ok=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "b.py").write_text(
+        "from planners.jitcache import njit\n\n\n"
+        f"@njit(cache=True)\ndef inner(x):\n    return x * {factor}\n"
+    )
+    (pkg / "a.py").write_text(
+        "from planners.jitcache import njit\n\nfrom jcdemo.b import inner\n\n\n"
+        "@njit(cache=True)\ndef outer(x):\n    return inner(x) + 1.0\n"
+    )
+
+
+def _run(tmp: Path, cache: Path) -> str:
+    env = dict(os.environ, MAPF_ENVS_CACHE_DIR=str(cache))
+    out = subprocess.run(
+        [sys.executable, "-c", RUN, str(tmp)], env=env, capture_output=True, text=True, check=True
+    )
+    return out.stdout.strip()
+
+
+def test_editing_a_callee_module_recompiles_the_cached_caller(tmp_path):
+    cache = tmp_path / "cache"
+    _write_demo(tmp_path, 3.0)
+    assert _run(tmp_path, cache) == "7.0"
+    assert any(cache.rglob("*.nbi")), "the kernels were not cached under MAPF_ENVS_CACHE_DIR"
+    assert _run(tmp_path, cache) == "7.0"  # served from the cache
+    _write_demo(tmp_path, 5.0)  # only b.py changes; a.py (the cached caller) does not
+    assert _run(tmp_path, cache) == "11.0"
+
+
+def test_source_stamp_follows_imports_only(tmp_path):
+    _write_demo(tmp_path, 3.0)
+    jitcache.add_root(tmp_path / "jcdemo")
+    a, b = tmp_path / "jcdemo" / "a.py", tmp_path / "jcdemo" / "b.py"
+    before_a, before_b = jitcache.source_stamp(a), jitcache.source_stamp(b)
+    a.write_text(a.read_text() + "\n# an edit of the caller\n")
+    assert jitcache.source_stamp(a) != before_a
+    assert jitcache.source_stamp(b) == before_b  # the callee does not depend on its caller
+
+
+def test_project_kernels_use_the_project_cache_root():
+    from planners import geometry
+
+    loc = jitcache.ProjectCacheLocator.from_function(
+        geometry.offset_interval.py_func, geometry.__file__
+    )
+    assert loc is not None
+    assert Path(loc.get_cache_path()).is_relative_to(jitcache.cache_root()) or "mapf-envs-" in (
+        loc.get_cache_path()
+    )
