@@ -24,6 +24,7 @@ from mapf_envs.commands import (
 )
 from mapf_envs.sim import firmware as fwm
 from mapf_envs.sim.firmware import Firmware, FirmwareConfig, Mode
+from mapf_envs.sim.state import FIRMWARE, FIRMWARE_CONFIG, POSITIONING
 
 DT = 1.0 / 500.0
 MASS = 0.027
@@ -144,27 +145,33 @@ def test_motor_layout_is_consistent_with_the_mixer() -> None:
     assert fwm.MOTOR_POSITIONS.shape == (4, 2)
 
 
+def _pid_records(**gains) -> tuple[np.ndarray, np.ndarray]:
+    """A FIRMWARE record and a FIRMWARE_CONFIG record with PID 0's gains set."""
+    fw = np.zeros(1, dtype=FIRMWARE)
+    fc = np.zeros(1, dtype=FIRMWARE_CONFIG)
+    for name, value in gains.items():
+        fc[name][0, 0] = value
+    return fw, fc
+
+
 def test_pid_step_known_values() -> None:
-    g = np.zeros(fwm.NG)
-    g[fwm.G_KP], g[fwm.G_KI], g[fwm.G_KD], g[fwm.G_ILIMIT] = 2.0, 10.0, 0.5, 0.05
-    st = np.zeros(4)
-    st[1] = 1.0  # previous measurement
-    out = fwm.pid_update(st, g, 3.0, 1.0, 0.01, False)
+    fw, fc = _pid_records(kp=2.0, ki=10.0, kd=0.5, i_limit=0.05)
+    fw["pid_prev"][0, 0] = 1.0  # previous measurement
+    out = fwm.pid_update(fw, fc, 0, 3.0, 1.0, 0.01, False)
     # P = 4, D on the measurement = 0 (no change), I = 10 * 0.02
     assert out == pytest.approx(4.0 + 0.2)
-    out = fwm.pid_update(st, g, 3.0, 1.1, 0.01, False)
+    out = fwm.pid_update(fw, fc, 0, 3.0, 1.1, 0.01, False)
     # P = 3.8, D = 0.5 * -(0.1 / 0.01) = -5, integral clamped at 0.05 -> I = 0.5
-    assert st[0] == pytest.approx(0.039)
+    assert fw["pid_integral"][0, 0] == pytest.approx(0.039)
     assert out == pytest.approx(3.8 - 5.0 + 0.39)
-    out = fwm.pid_update(st, g, 3.0, 1.1, 0.01, False)
-    assert st[0] == pytest.approx(0.05)
-    g[fwm.G_OLIMIT] = 1.0
-    assert fwm.pid_update(st, g, 3.0, 1.1, 0.01, False) == pytest.approx(1.0)
+    out = fwm.pid_update(fw, fc, 0, 3.0, 1.1, 0.01, False)
+    assert fw["pid_integral"][0, 0] == pytest.approx(0.05)
+    fc["o_limit"][0, 0] = 1.0
+    assert fwm.pid_update(fw, fc, 0, 3.0, 1.1, 0.01, False) == pytest.approx(1.0)
     # yaw errors wrap
-    st2 = np.array([0.0, 179.0, 0.0, 0.0])
-    g2 = np.zeros(fwm.NG)
-    g2[fwm.G_KP], g2[fwm.G_KD] = 1.0, 1.0
-    out = fwm.pid_update(st2, g2, 170.0, -179.0, 1.0, True)
+    fw2, fc2 = _pid_records(kp=1.0, kd=1.0)
+    fw2["pid_prev"][0, 0] = 179.0
+    out = fwm.pid_update(fw2, fc2, 0, 170.0, -179.0, 1.0, True)
     assert out == pytest.approx(-11.0 - 2.0)
 
 
@@ -182,7 +189,7 @@ def test_hover_at_setpoint_gives_base_thrust_and_level_attitude() -> None:
     for k in range(10):
         pwm = fw.tick(k * DT, est)
         np.testing.assert_array_equal(pwm, 36000.0)
-    np.testing.assert_allclose(fw.state_arrays()[0][:, fwm.F_ATT_DES : fwm.F_ATT_DES + 2], 0.0)
+    np.testing.assert_allclose(fw.state["att_des"][:, 0:2], 0.0)
     assert list(fw.mode) == [Mode.HL, Mode.HL]
     assert fw.motors_on.all()
 
@@ -192,7 +199,7 @@ def test_x_error_pitches_forward_and_y_error_rolls_left() -> None:
     est = hover_est(2)
     fw.reset(np.array([[0.1, 0.0, 1.0], [0.0, 0.1, 1.0]]), flying=[True, True])
     pwm = fw.tick(0.0, est)
-    att = fw.state_arrays()[0][:, fwm.F_ATT_DES : fwm.F_ATT_DES + 2]
+    att = fw.state["att_des"][:, 0:2]
     # x: vel setpoint 2 * 0.1 = 0.2 m/s -> legacy pitch -(25 * 0.2 + 1 * 0.2 * 0.01) deg
     assert att[0, 1] == pytest.approx(-5.002)
     assert att[0, 0] == pytest.approx(0.0)
@@ -422,7 +429,7 @@ def test_watchdog_levels_out_then_locks() -> None:
     est[0, 0] = -0.2  # position error in x: the position loop would pitch
     fw.submit(0, PositionSetpoint(0.0, 0.0, 1.0), 0.0, est)
     t = 0.0
-    att = fw.state_arrays()[0][0, fwm.F_ATT_DES : fwm.F_ATT_DES + 2]
+    att = fw.state["att_des"][0, 0:2]
     while t < 0.49:
         pwm = fw.tick(t, est)
         t += DT
@@ -477,7 +484,7 @@ def test_velocity_mode_integrates_yaw_rate() -> None:
     fw.submit(0, VelocitySetpoint(0.0, 0.0, 0.0, yaw_rate=0.5), 0.0, est)
     for k in range(100):
         fw.tick(k * DT, est)
-    yaw_sp = fw.state_arrays()[0][0, fwm.F_ATT_DES + 2]
+    yaw_sp = fw.state["att_des"][0, 2]
     assert yaw_sp == pytest.approx(math.degrees(0.5 * 100 * DT), rel=1e-9)
     assert fw.mode_of(0) == Mode.STREAM_VELOCITY
 
@@ -490,7 +497,7 @@ def test_fullstate_velocity_is_ignored_by_default_and_optional_feedforward() -> 
         fw.submit(0, FullStateSetpoint((0.0, 0.0, 1.0), vel=(0.4, 0.0, 0.0)), 0.0, est)
         fw.tick(0.0, est)
         assert fw.mode_of(0) == Mode.STREAM_FULLSTATE
-        out.append(fw.state_arrays()[0][0, fwm.F_ATT_DES + 1])
+        out.append(fw.state["att_des"][0, 1])
     assert out[0] == pytest.approx(0.0)
     assert out[1] == pytest.approx(-25.0 * 0.4 - 0.4 * 0.01)
 
@@ -501,7 +508,7 @@ def test_world_velocity_is_rotated_into_the_body_frame() -> None:
     est[0, 8] = math.pi / 2  # facing +y
     fw.submit(0, VelocitySetpoint(0.0, 0.2, 0.0), 0.0, est)
     fw.tick(0.0, est)
-    att = fw.state_arrays()[0][0, fwm.F_ATT_DES : fwm.F_ATT_DES + 2]
+    att = fw.state["att_des"][0, 0:2]
     assert att[1] == pytest.approx(-5.002)  # forward in the body frame: pitch
     assert att[0] == pytest.approx(0.0, abs=1e-9)
 
@@ -528,13 +535,10 @@ def test_config_validation() -> None:
 
 
 @njit
-def _fused(arrays, est, t0, n_steps, pwm):
-    fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, gains, cfg = arrays
+def _fused(fw, fc, lps, t0, n_steps):
     t = t0
     for _ in range(n_steps):
-        fwm.firmware_tick(
-            fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, gains, cfg, est, t, pwm
-        )
+        fwm.firmware_tick_range(fw, fc, lps, t, 0, fw.shape[0])
         t += 0.002
     return t
 
@@ -546,9 +550,12 @@ def test_firmware_tick_is_callable_from_njit_and_matches_python_ticks() -> None:
     b = Firmware(3)
     for fw in (a, b):
         fw.reset(np.zeros((3, 3)) + [0.0, 0.0, 1.0], flying=[True] * 3)
-    pwm = np.zeros((3, 4))
-    _fused(a.state_arrays(), est, 0.0, 50, pwm)
+    lps = np.zeros(3, dtype=POSITIONING)
+    lps["est"] = est
+    _fused(a.state, a.config_record[0], lps, 0.0, 50)
     for k in range(50):
         pwm_b = b.tick(k * 0.002, est)
-    np.testing.assert_array_equal(pwm, pwm_b)
-    np.testing.assert_allclose(a.state_arrays()[0], b.state_arrays()[0], atol=1e-9)
+    np.testing.assert_array_equal(a.pwm, pwm_b)
+    for name in a.state.dtype.names:  # events: b's were collected by tick()
+        if name != "events":  # times: t accumulated by += in _fused, k * dt in tick()
+            np.testing.assert_allclose(a.state[name], b.state[name], atol=1e-9, err_msg=name)

@@ -17,7 +17,6 @@ from mapf_envs.sim.physics_numpy import (
     REASON_FLOOR,
     REASON_OBSTACLE,
     NumpyPhysics,
-    compute_wrench,
     world_offsets,
 )
 from mapf_envs.sim.physics_pybullet import PyBulletPhysics
@@ -55,15 +54,9 @@ def test_free_fall(backend):
 
 def test_hover_rpm_gives_zero_net_force():
     pos = np.array([[0.0, 0.0, 1.0]])
-    force = np.zeros((1, 3))
-    torque = np.zeros((1, 3))
-    rpm = np.full((1, 4), P.hover_rpm)
-    quat = np.array([[0.0, 0.0, 0.0, 1.0]])
-    eff = EffectFlags(ground_effect=False).pack()
-    motor_xy = np.array([[0.028, -0.028], [-0.028, -0.028], [-0.028, 0.028], [0.028, 0.028]])
-    sign = np.array([-1.0, 1.0, -1.0, 1.0])
-    compute_wrench(pos, np.zeros((1, 3)), quat, rpm, world_offsets(None, 1), PV, eff,
-                   motor_xy, sign, force, torque)  # fmt: skip
+    ph = make(NumpyPhysics, pos, effects=EffectFlags(ground_effect=False))
+    ph.state.rpm[:] = P.hover_rpm
+    force, torque = ph.wrench()
     assert np.abs(force).max() < 1e-12
     assert np.abs(torque).max() < 1e-15
     assert P.hover_rpm == pytest.approx(14476, abs=1)
@@ -266,6 +259,7 @@ def test_downwash_world_cutoff_is_bit_identical():
     """The kernel's far-pair shortcut changes no bit: same sums as plain downwash_one."""
     from mapf_envs.sim.aero import downwash_one
     from mapf_envs.sim.physics_numpy import DW_UNDERFLOW_U, downwash_world
+    from mapf_envs.sim.state import BODY, WORK
 
     rng = np.random.default_rng(0)
     skipped = 0
@@ -288,6 +282,9 @@ def test_downwash_world_cutoff_is_bit_identical():
                     if dxy > DW_UNDERFLOW_U * beta:
                         skipped += 1
                         assert downwash_one(dz, dxy, ratio[j], PV) == 0.0
-        downwash_world(pos, ratio, 0, n, PV, force)
-        assert np.array_equal(force, expected)
+        body = np.zeros(n, dtype=BODY)
+        work = np.zeros(n, dtype=WORK)
+        body["pos"], work["thrust_ratio"], work["force"] = pos, ratio, force
+        downwash_world(body, work, 0, n, PV)
+        assert np.array_equal(work["force"], expected)
     assert skipped > 50  # the shortcut was exercised

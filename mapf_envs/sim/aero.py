@@ -1,7 +1,8 @@
 """Aerodynamic effects of the Crazyflie model: drag, ground effect, bounded downwash.
 
-Pure functions. The scalar ``*_one`` cores are numba ``@njit`` so the physics kernels
-(:mod:`mapf_envs.sim.physics_numpy`) call them per drone inside their fused loops; the
+Pure functions. The scalar cores (``quat_rot``, ``ground_effect_gain``, ``downwash_one``)
+are numba ``@njit`` so the physics kernels (:mod:`mapf_envs.sim.physics_numpy`) call them
+per drone inside their fused loops (drag is inlined there); the
 array functions (``drag``, ``ground_effect``, ``downwash``) vectorize them over drones and
 are what the tests and any numpy user call. Parameters come as the flat vector of
 :meth:`CrazyflieParams.pack` (indices ``P_*``). Units: SI, rotor speeds in rpm.
@@ -35,25 +36,11 @@ from planners.jitcache import njit
 
 
 @njit(cache=True, inline="always")
-def quat_to_matrix(qx: float, qy: float, qz: float, qw: float, out: np.ndarray) -> None:
-    """Write the body -> world rotation matrix of unit quaternion (x, y, z, w) into out (3,3)."""
-    out[0, 0] = 1.0 - 2.0 * (qy * qy + qz * qz)
-    out[0, 1] = 2.0 * (qx * qy - qz * qw)
-    out[0, 2] = 2.0 * (qx * qz + qy * qw)
-    out[1, 0] = 2.0 * (qx * qy + qz * qw)
-    out[1, 1] = 1.0 - 2.0 * (qx * qx + qz * qz)
-    out[1, 2] = 2.0 * (qy * qz - qx * qw)
-    out[2, 0] = 2.0 * (qx * qz - qy * qw)
-    out[2, 1] = 2.0 * (qy * qz + qx * qw)
-    out[2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
-
-
-@njit(cache=True, inline="always")
 def quat_rot(
     qx: float, qy: float, qz: float, qw: float
 ) -> tuple[float, float, float, float, float, float, float, float, float]:
-    """The body -> world rotation matrix of (x, y, z, w) as 9 scalars, row by row (the same
-    arithmetic as :func:`quat_to_matrix`, without an array)."""
+    """The body -> world rotation matrix of unit quaternion (x, y, z, w) as 9 scalars, row
+    by row (r00, r01, r02, r10, ...), without an array."""
     return (
         1.0 - 2.0 * (qy * qy + qz * qz),
         2.0 * (qx * qy - qz * qw),
@@ -65,26 +52,6 @@ def quat_rot(
         2.0 * (qy * qz + qx * qw),
         1.0 - 2.0 * (qx * qx + qy * qy),
     )
-
-
-@njit(cache=True)
-def drag_one(rot: np.ndarray, vel: np.ndarray, rpm_sum: float, params: np.ndarray) -> np.ndarray:
-    """Drag force (N, world frame, (3,)) of one drone.
-
-    ``F = -R (C * (R^T v)) * sum_i(2 pi w_i / 60)`` with ``C = diag(cxy, cxy, cz)``: linear
-    in the body-frame air speed (still air) and in the summed rotor speed in rad/s.
-    """
-    k = rpm_sum * (2.0 * math.pi / 60.0)
-    out = np.empty(3)
-    vb0 = rot[0, 0] * vel[0] + rot[1, 0] * vel[1] + rot[2, 0] * vel[2]
-    vb1 = rot[0, 1] * vel[0] + rot[1, 1] * vel[1] + rot[2, 1] * vel[2]
-    vb2 = rot[0, 2] * vel[0] + rot[1, 2] * vel[1] + rot[2, 2] * vel[2]
-    fb0 = -params[P_DRAG_XY] * vb0 * k
-    fb1 = -params[P_DRAG_XY] * vb1 * k
-    fb2 = -params[P_DRAG_Z] * vb2 * k
-    for a in range(3):
-        out[a] = rot[a, 0] * fb0 + rot[a, 1] * fb1 + rot[a, 2] * fb2
-    return out
 
 
 @njit(cache=True, inline="always")

@@ -1,9 +1,11 @@
 """Vectorised emulation of the Crazyflie 2.x firmware control stack (numba kernels).
 
-One :class:`Firmware` holds N drones as a struct of arrays; :func:`firmware_tick` advances
-all of them by one firmware tick and writes motor PWM. The kernel is a module-level
-``@njit`` function, so a fused "firmware tick + physics step" loop can call it from
-another ``@njit`` function (``firmware_tick(*fw.state_arrays(), est, now, pwm)``).
+One :class:`Firmware` holds N drones as an array of ``FIRMWARE`` records
+(:mod:`mapf_envs.sim.state`: every field of the commander, planner, controller and
+supervisor declared there once); :func:`firmware_tick_range` advances drones by one
+firmware tick and writes their motor PWM. The kernel is a module-level ``@njit``
+function, so the fused step of :mod:`mapf_envs.sim.step` calls it from another ``@njit``
+function (``firmware_tick_range(fw.state, fw.config_record[0], positioning, now, lo, hi)``).
 
 What is emulated (crazyflie-firmware 2024/2025, default PID controller, CF2 defaults)
 --------------------------------------------------------------------------------
@@ -76,10 +78,10 @@ tick counts divisible by the divider (tick 0 runs both). Their PID ``dt`` and fi
 rates are the actual intervals ``div / rate_hz``; when rate_hz is not a multiple of 100
 the position loop therefore runs at ``rate_hz / pos_div`` (e.g. 120 Hz at 240 Hz).
 
-``est`` (N, 12) float64: 0:3 estimated position (m, world), 3:6 velocity (m/s, world),
-6:9 roll, pitch, yaw (rad, ZYX Euler angles of the body in the world, standard
-right-handed: positive pitch = nose down = thrust tilted to +x), 9:12 body angular rates
-p, q, r (rad/s, gyro).
+``est`` (N, 12) float64 (the ``est`` field of the POSITIONING records): 0:3 estimated
+position (m, world), 3:6 velocity (m/s, world), 6:9 roll, pitch, yaw (rad, ZYX Euler
+angles of the body in the world, standard right-handed: positive pitch = nose down =
+thrust tilted to +x), 9:12 body angular rates p, q, r (rad/s, gyro).
 """
 
 from __future__ import annotations
@@ -104,7 +106,6 @@ from mapf_envs.commands import (
     VelocitySetpoint,
 )
 from mapf_envs.sim.hl_planner import (
-    MAX_PIECES,
     NUM_TRAJECTORY_DEFINITIONS,
     check_memory_fits,
     piece_eval,
@@ -113,6 +114,7 @@ from mapf_envs.sim.hl_planner import (
     plan_vertical_coeffs,
     trajectory_eval,
 )
+from mapf_envs.sim.state import FIRMWARE, FIRMWARE_CONFIG, POSITIONING
 from planners.jitcache import njit
 
 # --------------------------------------------------------------------------- constants
@@ -124,6 +126,11 @@ PWM_MAX = 65535.0
 """Largest motor PWM value."""
 THRUST_PER_MOTOR_AT_MAX_PWM = 0.12
 """N: force of one motor at PWM 65535 (the physics side's linear map)."""
+
+SETPOINT_VALUES = (
+    "sp_pos", "sp_vel", "sp_acc", "sp_yaw", "sp_yawrate", "sp_roll", "sp_pitch", "sp_thrust",
+)  # fmt: skip
+"""The FIRMWARE record's setpoint values a new setpoint clears (not its time or modes)."""
 
 # setpoint modes (stab_mode_t)
 MODE_DISABLE = 0
@@ -159,75 +166,15 @@ _HL_STATE_NAMES = {
 PLAN_PLANNED = 0
 PLAN_TRAJECTORY = 1
 
-# kernel event bits (fw_i[:, I_EVENTS]); collected by Firmware.poll_events
+# kernel event bits (the FIRMWARE record's ``events``); collected by Firmware.poll_events
 EV_LANDED = 1
 EV_LEVEL_OUT = 2
 EV_LOCKED = 4
 
-# ---- fw_f (N, NF) float64 columns
-F_SP_POS = 0  # 0:3 setpoint position (m)
-F_SP_VEL = 3  # 3:6 setpoint velocity (m/s)
-F_SP_ACC = 6  # 6:9 setpoint acceleration (m/s^2)
-F_SP_YAW = 9  # setpoint yaw (rad)
-F_SP_YAWRATE = 10  # setpoint yaw rate (rad/s, CCW positive)
-F_SP_ROLL = 11  # setpoint roll (rad), used when x/y modes are disabled
-F_SP_PITCH = 12  # setpoint pitch (rad, standard sign)
-F_SP_THRUST = 13  # setpoint thrust (PWM units) when z mode is disabled
-F_SP_TIME = 14  # timestamp of the stored setpoint (s)
-F_HL_POS = 15  # 15:18 HL "last setpoint" position (m)
-F_HL_VEL = 18  # 18:21 HL last velocity (m/s)
-F_HL_YAW = 21  # HL last yaw (rad)
-F_PLAN_T0 = 22  # start time of the planned piece (s)
-F_PLAN_DUR = 23  # duration of the planned piece (s)
-F_TRAJ_T0 = 24  # start time of the running trajectory (s)
-F_TRAJ_SCALE = 25  # time scale of the running trajectory
-F_TRAJ_SHIFT = 26  # 26:29 position shift of the running trajectory (m)
-F_ATT_DES = 29  # 29:32 attitude setpoint roll, pitch (legacy sign), yaw (deg)
-F_RATE_DES = 32  # 32:35 rate setpoint roll, pitch (legacy), yaw (deg/s)
-F_ACT_THRUST = 35  # thrust from the position loop (PWM units)
-F_CTRL = 36  # 36:39 control roll, pitch, yaw (int16 values, after yaw negation)
-F_PID = 39  # 39:87 12 PIDs x (integral, previous measurement, lpf delay 1, lpf delay 2)
-F_EVENT_TIME = 87  # time of the latest kernel event (s)
-F_EV = 88  # 88:99 scratch: the latest HL plan evaluation (pos, vel, acc, yaw, yaw rate)
-NF = 99
-
-# ---- fw_i (N, NI) int64 columns
-I_PRIORITY = 0
-I_SP_KIND = 1
-I_MODE_X = 2
-I_MODE_Y = 3
-I_MODE_Z = 4
-I_MODE_YAW = 5
-I_MODE_RP = 6  # roll/pitch mode: MODE_ABS uses F_SP_ROLL/F_SP_PITCH (level-out)
-I_HL_STATE = 7
-I_HL_TYPE = 8
-I_TRAJ_ID = 9
-I_TRAJ_REVERSED = 10
-I_GROUP = 11
-I_TICK = 12
-I_LOCKED = 13
-I_MOTORS_ON = 14
-I_LEVEL_OUT = 15
-I_PREV_MODES = 16
-I_EVENTS = 17
-NI = 18
-
-# ---- PID indices (rows of ``gains``; blocks of 4 columns from F_PID)
+# ---- PID indices (the entries of the FIRMWARE record's ``pid_*`` and of the gains)
 PID_X, PID_Y, PID_Z, PID_VX, PID_VY, PID_VZ = 0, 1, 2, 3, 4, 5
 PID_ROLL, PID_PITCH, PID_YAW = 6, 7, 8
 PID_ROLL_RATE, PID_PITCH_RATE, PID_YAW_RATE = 9, 10, 11
-N_PID = 12
-
-# ---- gains (N_PID, NG) float64 columns
-G_KP, G_KI, G_KD, G_KFF, G_ILIMIT, G_OLIMIT, G_FILT = 0, 1, 2, 3, 4, 5, 6
-G_B0, G_B1, G_B2, G_A1, G_A2 = 7, 8, 9, 10, 11
-NG = 12
-
-# ---- cfg (NC,) float64
-C_POS_DIV, C_ATT_DIV, C_POS_DT, C_ATT_DT = 0, 1, 2, 3
-C_THRUST_BASE, C_THRUST_MIN, C_THRUST_SCALE, C_RP_LIMIT = 4, 5, 6, 7
-C_WDT_LEVEL, C_WDT_LOCK, C_FS_VEL_FF = 8, 9, 10
-NC = 11
 
 
 class Mode(IntEnum):
@@ -324,8 +271,10 @@ def lpf2p_coeffs(sample_hz: float, cutoff_hz: float) -> tuple[float, float, floa
     return b0, 2.0 * b0, b0, a1, a2
 
 
-def build_gains(config: FirmwareConfig) -> np.ndarray:
-    """The (N_PID, NG) gain table used by the kernel (output limits included)."""
+def config_record(config: FirmwareConfig) -> np.ndarray:
+    """The (1,) :data:`~mapf_envs.sim.state.FIRMWARE_CONFIG` record the kernels read: loop
+    dividers and intervals, thrust mapping, watchdog, and the gains of the 12 PIDs (output
+    limits and derivative low-pass coefficients included)."""
     pos_hz = config.rate_hz / config.pos_div
     att_hz = config.rate_hz / config.att_div
     rows = [
@@ -342,42 +291,40 @@ def build_gains(config: FirmwareConfig) -> np.ndarray:
         (config.pid_pitch_rate, 0.0, att_hz),
         (config.pid_yaw_rate, 0.0, att_hz),
     ]
-    gains = np.zeros((N_PID, NG))
+    out = np.zeros(1, dtype=FIRMWARE_CONFIG)
+    c = out[0]
     for k, (g, out_limit, sample_hz) in enumerate(rows):
-        gains[k, G_KP : G_KFF + 1] = (g.kp, g.ki, g.kd, g.kff)
-        gains[k, G_ILIMIT] = g.i_limit
-        gains[k, G_OLIMIT] = out_limit
+        c["kp"][k], c["ki"][k], c["kd"][k], c["kff"][k] = g.kp, g.ki, g.kd, g.kff
+        c["i_limit"][k] = g.i_limit
+        c["o_limit"][k] = out_limit
         if g.filter_hz > 0.0:
-            gains[k, G_FILT] = 1.0
-            gains[k, G_B0 : G_A2 + 1] = lpf2p_coeffs(sample_hz, g.filter_hz)
-    return gains
-
-
-def build_cfg(config: FirmwareConfig) -> np.ndarray:
-    """The (NC,) scalar configuration array used by the kernel."""
-    cfg = np.zeros(NC)
-    cfg[C_POS_DIV] = config.pos_div
-    cfg[C_ATT_DIV] = config.att_div
-    cfg[C_POS_DT] = config.pos_div / config.rate_hz
-    cfg[C_ATT_DT] = config.att_div / config.rate_hz
-    cfg[C_THRUST_BASE] = config.thrust_base
-    cfg[C_THRUST_MIN] = config.thrust_min
-    cfg[C_THRUST_SCALE] = config.thrust_scale
-    cfg[C_RP_LIMIT] = config.roll_pitch_limit_deg
-    cfg[C_WDT_LEVEL] = config.watchdog_level_out_s
-    cfg[C_WDT_LOCK] = config.watchdog_lock_s
-    cfg[C_FS_VEL_FF] = 1.0 if config.fullstate_velocity_feedforward else 0.0
-    return cfg
+            c["filt"][k] = True
+            b0, b1, b2, a1, a2 = lpf2p_coeffs(sample_hz, g.filter_hz)
+            c["b0"][k], c["b1"][k], c["b2"][k], c["a1"][k], c["a2"][k] = b0, b1, b2, a1, a2
+    c["pos_div"] = config.pos_div
+    c["att_div"] = config.att_div
+    c["pos_dt"] = config.pos_div / config.rate_hz
+    c["att_dt"] = config.att_div / config.rate_hz
+    c["thrust_base"] = config.thrust_base
+    c["thrust_min"] = config.thrust_min
+    c["thrust_scale"] = config.thrust_scale
+    c["rp_limit"] = config.roll_pitch_limit_deg
+    c["wdt_level"] = config.watchdog_level_out_s
+    c["wdt_lock"] = config.watchdog_lock_s
+    c["fs_vel_ff"] = config.fullstate_velocity_feedforward
+    return out
 
 
 # --------------------------------------------------------------------------- pure kernels
-# Performance notes: the per-drone code below is scalar and allocation free. It reads and
-# writes the state arrays element by element (no slices: a slice is a new array object with
-# reference counting, which made the tick 3-4x slower), and the only scratch it needs (the
-# 11 values of a high-level plan evaluation) lives in the drone's own ``F_EV`` columns. The
-# arithmetic is the same, operation for operation, as the straightforward version it
-# replaced, so results are bit-identical. No ``fastmath``: it would let LLVM reorder
-# floating-point sums and break bit-identical results across code changes and machines.
+# Kernels over the records of :mod:`mapf_envs.sim.state`: ``fw`` is the (N,) FIRMWARE
+# array, ``f`` one drone's FIRMWARE record, ``fc`` the FIRMWARE_CONFIG record, ``est`` one
+# drone's (12,) estimate (the ``est`` field of its POSITIONING record).
+# Performance notes: the per-drone code is scalar and allocation free. A record field is a
+# view without reference counting, and the only scratch it needs (the 11 values of a
+# high-level plan evaluation) is the record's own ``ev``. The arithmetic is the same,
+# operation for operation, as the straightforward version it replaced, so results are
+# bit-identical. No ``fastmath``: it would let LLVM reorder floating-point sums and break
+# bit-identical results across code changes and machines.
 @njit(cache=True, error_model="numpy", inline="always")
 def cap_angle_deg(angle: float) -> float:
     """Wrap an angle (deg) into [-180, 180] like the firmware's capAngle."""
@@ -399,84 +346,67 @@ def saturate_int16(value: float) -> float:
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _pid(
-    st: np.ndarray,
-    row: int,
-    col: int,
-    gains: np.ndarray,
-    k: int,
-    desired: float,
-    measured: float,
-    dt: float,
-    is_yaw: bool,
-) -> float:
-    """One firmware ``pidUpdate`` on PID state ``st[row, col:col + 4]`` with gains
-    ``gains[k]`` (see :func:`pid_update`); scalar, no array views."""
+def _pid(f, k: int, fc, desired: float, measured: float, dt: float, is_yaw: bool) -> float:
+    """One firmware ``pidUpdate`` of PID ``k`` of drone record ``f`` (see :func:`pid_update`)."""
     error = desired - measured
     if is_yaw:
         if error > 180.0:
             error -= 360.0
         elif error < -180.0:
             error += 360.0
-    output = gains[k, G_KP] * error
-    delta = -(measured - st[row, col + 1])
+    output = fc.kp[k] * error
+    delta = -(measured - f.pid_prev[k])
     if is_yaw:
         if delta > 180.0:
             delta -= 360.0
         elif delta < -180.0:
             delta += 360.0
     deriv = delta / dt
-    if gains[k, G_FILT] != 0.0:
-        s2 = st[row, col + 2]
-        s3 = st[row, col + 3]
-        d0 = deriv - s2 * gains[k, G_A1] - s3 * gains[k, G_A2]
+    if fc.filt[k]:
+        s2 = f.pid_lpf1[k]
+        s3 = f.pid_lpf2[k]
+        d0 = deriv - s2 * fc.a1[k] - s3 * fc.a2[k]
         if not math.isfinite(d0):
             d0 = deriv
-        filtered = d0 * gains[k, G_B0] + s2 * gains[k, G_B1] + s3 * gains[k, G_B2]
-        st[row, col + 3] = s2
-        st[row, col + 2] = d0
+        filtered = d0 * fc.b0[k] + s2 * fc.b1[k] + s3 * fc.b2[k]
+        f.pid_lpf2[k] = s2
+        f.pid_lpf1[k] = d0
         deriv = filtered
     if math.isnan(deriv):
         deriv = 0.0
-    output += gains[k, G_KD] * deriv
-    integral = st[row, col] + error * dt
-    limit = gains[k, G_ILIMIT]
+    output += fc.kd[k] * deriv
+    integral = f.pid_integral[k] + error * dt
+    limit = fc.i_limit[k]
     if limit != 0.0:
         integral = min(max(integral, -limit), limit)
-    st[row, col] = integral
-    output += gains[k, G_KI] * integral + gains[k, G_KFF] * desired
-    olimit = gains[k, G_OLIMIT]
+    f.pid_integral[k] = integral
+    output += fc.ki[k] * integral + fc.kff[k] * desired
+    olimit = fc.o_limit[k]
     if olimit != 0.0:
         output = min(max(output, -olimit), olimit)
-    st[row, col + 1] = measured
+    f.pid_prev[k] = measured
     return output
 
 
 @njit(cache=True, error_model="numpy")
 def pid_update(
-    state: np.ndarray,
-    gains: np.ndarray,
-    desired: float,
-    measured: float,
-    dt: float,
+    fw: np.ndarray, fc: np.ndarray, k: int, desired: float, measured: float, dt: float,
     is_yaw: bool,
-) -> float:
-    """One firmware ``pidUpdate`` step.
+) -> float:  # fmt: skip
+    """One firmware ``pidUpdate`` step of PID ``k`` of ``fw[0]`` with the gains of ``fc[0]``.
 
-    ``state`` (4,) is updated in place: integral of the error, previous measurement, two
-    low-pass delay elements. ``gains`` (NG,) is one row of the gain table. ``dt`` in s.
-    For yaw angles (deg) the error and the measurement change are wrapped to +-180.
-    Output = kp e + ki integral(e) - kd d(measured)/dt + kff desired, the integral
-    clamped to ``iLimit``, the output to ``oLimit`` (0 = no limit).
+    ``fw`` (1,) FIRMWARE and ``fc`` (1,) FIRMWARE_CONFIG records; the PID's integral of
+    the error, previous measurement and two low-pass delay elements are updated in place.
+    ``dt`` in s. For yaw angles (deg) the error and the measurement change are wrapped to
+    +-180. Output = kp e + ki integral(e) - kd d(measured)/dt + kff desired, the integral
+    clamped to ``i_limit``, the output to ``o_limit`` (0 = no limit).
     """
-    return _pid(
-        state.reshape((1, 4)), 0, 0, gains.reshape((1, NG)), 0, desired, measured, dt, is_yaw
-    )
+    return _pid(fw[0], k, fc[0], desired, measured, dt, is_yaw)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _mix(thrust: float, roll: float, pitch: float, yaw: float, out: np.ndarray, i: int) -> None:
-    """The legacy mixer into ``out[i, 0:4]`` (see :func:`mix_legacy`)."""
+def _mix(thrust: float, roll: float, pitch: float, yaw: float, out) -> None:
+    """The legacy mixer into ``out`` (4,) (see :func:`mix_legacy`)."""
     r = float(int(roll / 2.0))
     p = float(int(pitch / 2.0))
     m0 = float(int(thrust - r + p + yaw))
@@ -485,284 +415,289 @@ def _mix(thrust: float, roll: float, pitch: float, yaw: float, out: np.ndarray, 
     m3 = float(int(thrust + r + p - yaw))
     highest = max(max(m0, m1), max(m2, m3))
     reduction = highest - PWM_MAX if highest > PWM_MAX else 0.0
-    out[i, 0] = max(m0 - reduction, 0.0)
-    out[i, 1] = max(m1 - reduction, 0.0)
-    out[i, 2] = max(m2 - reduction, 0.0)
-    out[i, 3] = max(m3 - reduction, 0.0)
+    out[0] = max(m0 - reduction, 0.0)
+    out[1] = max(m1 - reduction, 0.0)
+    out[2] = max(m2 - reduction, 0.0)
+    out[3] = max(m3 - reduction, 0.0)
 
 
 @njit(cache=True, error_model="numpy")
 def mix_legacy(thrust: float, roll: float, pitch: float, yaw: float, out: np.ndarray) -> None:
     """Legacy x-quadrotor mixer: control (PWM units, int16 roll/pitch/yaw) -> ``out`` (4,)
     PWM of M1..M4, shifted down together if one exceeds 65535, clipped at 0."""
-    _mix(thrust, roll, pitch, yaw, out.reshape((1, 4)), 0)
+    _mix(thrust, roll, pitch, yaw, out)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _reset_pid(fw_f: np.ndarray, i: int, k: int, actual: float) -> None:
-    fw_f[i, F_PID + 4 * k] = 0.0
-    fw_f[i, F_PID + 4 * k + 1] = actual
+def _reset_pid(f, k: int, actual: float) -> None:
+    f.pid_integral[k] = 0.0
+    f.pid_prev[k] = actual
 
 
 @njit(cache=True, error_model="numpy")
-def _reset_all_pids(fw_f: np.ndarray, est: np.ndarray, i: int) -> None:
+def _reset_all_pids(f, est) -> None:
     """controllerResetAllPids: position/velocity and attitude/rate PIDs, attitude setpoint."""
-    roll = math.degrees(est[i, 6])
-    pitch = -math.degrees(est[i, 7])
-    yaw = math.degrees(est[i, 8])
-    _reset_pid(fw_f, i, PID_X, est[i, 0])
-    _reset_pid(fw_f, i, PID_Y, est[i, 1])
-    _reset_pid(fw_f, i, PID_Z, est[i, 2])
-    _reset_pid(fw_f, i, PID_VX, 0.0)
-    _reset_pid(fw_f, i, PID_VY, 0.0)
-    _reset_pid(fw_f, i, PID_VZ, 0.0)
-    _reset_pid(fw_f, i, PID_ROLL_RATE, 0.0)
-    _reset_pid(fw_f, i, PID_PITCH_RATE, 0.0)
-    _reset_pid(fw_f, i, PID_YAW_RATE, 0.0)
-    _reset_pid(fw_f, i, PID_ROLL, roll)
-    _reset_pid(fw_f, i, PID_PITCH, pitch)
-    _reset_pid(fw_f, i, PID_YAW, yaw)
-    fw_f[i, F_ATT_DES] = roll
-    fw_f[i, F_ATT_DES + 1] = pitch
+    roll = math.degrees(est[6])
+    pitch = -math.degrees(est[7])
+    yaw = math.degrees(est[8])
+    _reset_pid(f, PID_X, est[0])
+    _reset_pid(f, PID_Y, est[1])
+    _reset_pid(f, PID_Z, est[2])
+    _reset_pid(f, PID_VX, 0.0)
+    _reset_pid(f, PID_VY, 0.0)
+    _reset_pid(f, PID_VZ, 0.0)
+    _reset_pid(f, PID_ROLL_RATE, 0.0)
+    _reset_pid(f, PID_PITCH_RATE, 0.0)
+    _reset_pid(f, PID_YAW_RATE, 0.0)
+    _reset_pid(f, PID_ROLL, roll)
+    _reset_pid(f, PID_PITCH, pitch)
+    _reset_pid(f, PID_YAW, yaw)
+    f.att_des[0] = roll
+    f.att_des[1] = pitch
 
 
 @njit(cache=True, error_model="numpy")
-def hl_eval(
-    fw_f: np.ndarray,
-    fw_i: np.ndarray,
-    plan_coef: np.ndarray,
-    traj_coef: np.ndarray,
-    traj_dur: np.ndarray,
-    traj_table: np.ndarray,
-    i: int,
-    t: float,
-    out: np.ndarray,
-) -> bool:
-    """Evaluate drone ``i``'s current HL plan at time ``t`` (s) into ``out`` (11,): position,
-    velocity, acceleration, yaw, yaw rate. Returns False when nothing is planned (IDLE or
-    DISABLED). Does not change the planner state."""
-    state = fw_i[i, I_HL_STATE]
+def _hl_eval(f, t: float, out) -> bool:
+    """Evaluate the HL plan of drone record ``f`` at time ``t`` s into ``out`` (11,); False
+    (nothing written) when the planner is IDLE or DISABLED."""
+    state = f.hl_state
     if state != HL_FLYING and state != HL_LANDING:
         return False
-    if fw_i[i, I_HL_TYPE] == PLAN_PLANNED:
-        piece_eval(plan_coef[i], fw_f[i, F_PLAN_DUR], t - fw_f[i, F_PLAN_T0], out)
+    if f.hl_type == PLAN_PLANNED:
+        piece_eval(f.plan_coef, f.plan_dur, t - f.plan_t0, out)
     else:
-        tid = fw_i[i, I_TRAJ_ID]
-        trajectory_eval(
-            traj_coef[i],
-            traj_dur[i],
-            traj_table[i, tid, 0],
-            traj_table[i, tid, 1],
-            t - fw_f[i, F_TRAJ_T0],
-            fw_f[i, F_TRAJ_SCALE],
-            fw_i[i, I_TRAJ_REVERSED] != 0,
-            fw_f[i, F_TRAJ_SHIFT : F_TRAJ_SHIFT + 3],
-            out,
-        )
+        tid = f.traj_id
+        trajectory_eval(f.traj_coef, f.traj_dur, f.traj_table[tid, 0], f.traj_table[tid, 1],
+                        t - f.traj_t0, f.traj_scale, f.traj_reversed, f.traj_shift,
+                        out)  # fmt: skip
     return True
 
 
+@njit(cache=True, error_model="numpy")
+def hl_eval(fw: np.ndarray, i: int, t: float, out: np.ndarray) -> bool:
+    """Evaluate drone ``i``'s current HL plan at time ``t`` (s) into ``out`` (11,): position,
+    velocity, acceleration, yaw, yaw rate. Returns False when nothing is planned (IDLE or
+    DISABLED). Does not change the planner state. ``fw``: the (N,) FIRMWARE records."""
+    return _hl_eval(fw[i], t, out)
+
+
 @njit(cache=True, error_model="numpy", inline="always")
-def _poly(c: np.ndarray, i: int, axis: int, t: float) -> tuple[float, float, float]:
-    """Position, velocity, acceleration of polynomial ``c[i, axis]`` at t (as poly_eval)."""
-    n = c.shape[2]
+def _poly(c, axis: int, t: float) -> tuple[float, float, float]:
+    """Position, velocity, acceleration of polynomial ``c[axis]`` at t (as poly_eval)."""
+    n = c.shape[1]
     p = 0.0
     v = 0.0
     a = 0.0
     for k in range(n - 1, -1, -1):
-        p = p * t + c[i, axis, k]
+        p = p * t + c[axis, k]
     for k in range(n - 1, 0, -1):
-        v = v * t + k * c[i, axis, k]
+        v = v * t + k * c[axis, k]
     for k in range(n - 1, 1, -1):
-        a = a * t + k * (k - 1) * c[i, axis, k]
+        a = a * t + k * (k - 1) * c[axis, k]
     return p, v, a
 
 
 @njit(cache=True, error_model="numpy")
-def _plan_eval_scratch(fw_f: np.ndarray, plan_coef: np.ndarray, i: int, t: float) -> None:
-    """``piece_eval`` of drone ``i``'s planned piece (every go_to, takeoff, land) at time
-    ``t`` s into its scratch columns ``fw_f[i, F_EV:F_EV + 11]``, without array views."""
-    duration = fw_f[i, F_PLAN_DUR]
-    local = t - fw_f[i, F_PLAN_T0]
+def _plan_eval_scratch(f, t: float) -> None:
+    """``piece_eval`` of the planned piece of drone record ``f`` (every go_to, takeoff,
+    land) at time ``t`` s into its scratch ``f.ev``."""
+    duration = f.plan_dur
+    local = t - f.plan_t0
+    c = f.plan_coef
+    ev = f.ev
     if local >= duration:  # hold the end, zero derivatives
         for k in range(3):
-            p, _, _ = _poly(plan_coef, i, k, duration)
-            fw_f[i, F_EV + k] = p
-            fw_f[i, F_EV + 3 + k] = 0.0
-            fw_f[i, F_EV + 6 + k] = 0.0
-        p, _, _ = _poly(plan_coef, i, 3, duration)
-        fw_f[i, F_EV + 9] = p
-        fw_f[i, F_EV + 10] = 0.0
+            p, _, _ = _poly(c, k, duration)
+            ev[k] = p
+            ev[3 + k] = 0.0
+            ev[6 + k] = 0.0
+        p, _, _ = _poly(c, 3, duration)
+        ev[9] = p
+        ev[10] = 0.0
         return
     local = max(local, 0.0)
     for k in range(3):
-        p, v, a = _poly(plan_coef, i, k, local)
-        fw_f[i, F_EV + k] = p
-        fw_f[i, F_EV + 3 + k] = v
-        fw_f[i, F_EV + 6 + k] = a
-    p, v, _ = _poly(plan_coef, i, 3, local)
-    fw_f[i, F_EV + 9] = p
-    fw_f[i, F_EV + 10] = v
+        p, v, a = _poly(c, k, local)
+        ev[k] = p
+        ev[3 + k] = v
+        ev[6 + k] = a
+    p, v, _ = _poly(c, 3, local)
+    ev[9] = p
+    ev[10] = v
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _write_null_setpoint(fw_f: np.ndarray, fw_i: np.ndarray, i: int, kind: int) -> None:
-    for c in range(F_SP_POS, F_SP_THRUST + 1):
-        fw_f[i, c] = 0.0
-    fw_i[i, I_SP_KIND] = kind
-    fw_i[i, I_MODE_X] = MODE_DISABLE
-    fw_i[i, I_MODE_Y] = MODE_DISABLE
-    fw_i[i, I_MODE_Z] = MODE_DISABLE
-    fw_i[i, I_MODE_YAW] = MODE_DISABLE
-    fw_i[i, I_MODE_RP] = MODE_DISABLE
+def _clear_setpoint(f) -> None:
+    """Zero the setpoint's position, velocity, acceleration, attitude and thrust."""
+    for a in range(3):
+        f.sp_pos[a] = 0.0
+        f.sp_vel[a] = 0.0
+        f.sp_acc[a] = 0.0
+    f.sp_yaw = 0.0
+    f.sp_yawrate = 0.0
+    f.sp_roll = 0.0
+    f.sp_pitch = 0.0
+    f.sp_thrust = 0.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _write_null_setpoint(f, kind: int) -> None:
+    _clear_setpoint(f)
+    f.sp_kind = kind
+    f.mode_x = MODE_DISABLE
+    f.mode_y = MODE_DISABLE
+    f.mode_z = MODE_DISABLE
+    f.mode_yaw = MODE_DISABLE
+    f.mode_rp = MODE_DISABLE
 
 
 @njit(cache=True, error_model="numpy")
-def _hl_step(fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, est, i, now) -> None:
+def _hl_step(f, est, now: float) -> None:
     """The HL commander's 100 Hz step: evaluate the plan, end landings, write the setpoint
     at HL priority when allowed."""
-    state = fw_i[i, I_HL_STATE]
+    state = f.hl_state
     if state == HL_IDLE or state == HL_DISABLED:
         for a in range(3):
-            fw_f[i, F_HL_POS + a] = est[i, a]
-            fw_f[i, F_HL_VEL + a] = est[i, 3 + a]
-        fw_f[i, F_HL_YAW] = est[i, 8]
-        if state == HL_IDLE and fw_i[i, I_PRIORITY] <= PRIO_HL:
-            _write_null_setpoint(fw_f, fw_i, i, KIND_NULL)
-            fw_f[i, F_SP_TIME] = now
-            fw_i[i, I_PRIORITY] = PRIO_HL
+            f.hl_pos[a] = est[a]
+            f.hl_vel[a] = est[3 + a]
+        f.hl_yaw = est[8]
+        if state == HL_IDLE and f.priority <= PRIO_HL:
+            _write_null_setpoint(f, KIND_NULL)
+            f.sp_time = now
+            f.priority = PRIO_HL
         return
-    if fw_i[i, I_HL_TYPE] == PLAN_PLANNED:
-        _plan_eval_scratch(fw_f, plan_coef, i, now)
-    else:  # an uploaded trajectory (rare: views are fine here)
-        hl_eval(fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, i, now,
-                fw_f[i, F_EV : F_EV + 11])  # fmt: skip
-    if state == HL_LANDING and now - fw_f[i, F_PLAN_T0] >= fw_f[i, F_PLAN_DUR]:
-        fw_i[i, I_HL_STATE] = HL_IDLE
-        fw_i[i, I_EVENTS] |= EV_LANDED
-        fw_f[i, F_EVENT_TIME] = now
+    ev = f.ev
+    if f.hl_type == PLAN_PLANNED:
+        _plan_eval_scratch(f, now)
+    else:  # an uploaded trajectory
+        _hl_eval(f, now, ev)
+    if state == HL_LANDING and now - f.plan_t0 >= f.plan_dur:
+        f.hl_state = HL_IDLE
+        f.events |= EV_LANDED
+        f.event_time = now
     for a in range(3):
-        fw_f[i, F_HL_POS + a] = fw_f[i, F_EV + a]
-        fw_f[i, F_HL_VEL + a] = fw_f[i, F_EV + 3 + a]
-    fw_f[i, F_HL_YAW] = fw_f[i, F_EV + 9]
-    if fw_i[i, I_PRIORITY] <= PRIO_HL:
-        for a in range(9):  # position, velocity, acceleration
-            fw_f[i, F_SP_POS + a] = fw_f[i, F_EV + a]
-        fw_f[i, F_SP_YAW] = fw_f[i, F_EV + 9]
-        fw_f[i, F_SP_YAWRATE] = fw_f[i, F_EV + 10]
-        fw_f[i, F_SP_ROLL] = 0.0
-        fw_f[i, F_SP_PITCH] = 0.0
-        fw_f[i, F_SP_THRUST] = 0.0
-        fw_f[i, F_SP_TIME] = now
-        fw_i[i, I_SP_KIND] = KIND_HL
-        fw_i[i, I_MODE_X] = MODE_ABS
-        fw_i[i, I_MODE_Y] = MODE_ABS
-        fw_i[i, I_MODE_Z] = MODE_ABS
-        fw_i[i, I_MODE_YAW] = MODE_ABS
-        fw_i[i, I_MODE_RP] = MODE_DISABLE
-        fw_i[i, I_PRIORITY] = PRIO_HL
+        f.hl_pos[a] = ev[a]
+        f.hl_vel[a] = ev[3 + a]
+    f.hl_yaw = ev[9]
+    if f.priority <= PRIO_HL:
+        for a in range(3):
+            f.sp_pos[a] = ev[a]
+            f.sp_vel[a] = ev[3 + a]
+            f.sp_acc[a] = ev[6 + a]
+        f.sp_yaw = ev[9]
+        f.sp_yawrate = ev[10]
+        f.sp_roll = 0.0
+        f.sp_pitch = 0.0
+        f.sp_thrust = 0.0
+        f.sp_time = now
+        f.sp_kind = KIND_HL
+        f.mode_x = MODE_ABS
+        f.mode_y = MODE_ABS
+        f.mode_z = MODE_ABS
+        f.mode_yaw = MODE_ABS
+        f.mode_rp = MODE_DISABLE
+        f.priority = PRIO_HL
 
 
 @njit(cache=True, error_model="numpy")
-def _position_controller(fw_f, fw_i, gains, cfg, est, i, mx, my, mz) -> None:
+def _position_controller(f, fc, est, mx: int, my: int, mz: int) -> None:
     """positionController + velocityController (100 Hz): sets the roll/pitch setpoint (deg,
     legacy sign) and the thrust (PWM units)."""
-    dt = cfg[C_POS_DT]
-    yaw = est[i, 8]
+    dt = fc.pos_dt
+    yaw = est[8]
     cy = math.cos(yaw)
     sy = math.sin(yaw)
-    spx = fw_f[i, F_SP_POS]
-    spy = fw_f[i, F_SP_POS + 1]
-    gvx = fw_f[i, F_SP_VEL]
-    gvy = fw_f[i, F_SP_VEL + 1]
+    spx = f.sp_pos[0]
+    spy = f.sp_pos[1]
+    gvx = f.sp_vel[0]
+    gvy = f.sp_vel[1]
     vsx = gvx
     vsy = gvy
-    vsz = fw_f[i, F_SP_VEL + 2]
-    pid0 = F_PID
+    vsz = f.sp_vel[2]
     if mx == MODE_ABS:
         setp_bx = spx * cy + spy * sy
-        state_bx = est[i, 0] * cy + est[i, 1] * sy
-        vsx = _pid(fw_f, i, pid0 + 4 * PID_X, gains, PID_X, setp_bx, state_bx, dt, False)
+        state_bx = est[0] * cy + est[1] * sy
+        vsx = _pid(f, PID_X, fc, setp_bx, state_bx, dt, False)
     else:
         vsx = gvx * cy + gvy * sy
     if my == MODE_ABS:
         setp_by = -spx * sy + spy * cy
-        state_by = -est[i, 0] * sy + est[i, 1] * cy
-        vsy = _pid(fw_f, i, pid0 + 4 * PID_Y, gains, PID_Y, setp_by, state_by, dt, False)
+        state_by = -est[0] * sy + est[1] * cy
+        vsy = _pid(f, PID_Y, fc, setp_by, state_by, dt, False)
     else:
         vsy = gvy * cy - gvx * sy
     if mz == MODE_ABS:
-        vsz = _pid(fw_f, i, pid0 + 4 * PID_Z, gains, PID_Z, fw_f[i, F_SP_POS + 2], est[i, 2],
-                   dt, False)  # fmt: skip
-    if cfg[C_FS_VEL_FF] != 0.0 and fw_i[i, I_SP_KIND] == KIND_FULLSTATE:
+        vsz = _pid(f, PID_Z, fc, f.sp_pos[2], est[2], dt, False)
+    if fc.fs_vel_ff and f.sp_kind == KIND_FULLSTATE:
         if mx == MODE_ABS:
             vsx += gvx * cy + gvy * sy
         if my == MODE_ABS:
             vsy += gvy * cy - gvx * sy
         if mz == MODE_ABS:
-            vsz += fw_f[i, F_SP_VEL + 2]
+            vsz += f.sp_vel[2]
     # velocity controller
-    bvx = est[i, 3] * cy + est[i, 4] * sy
-    bvy = -est[i, 3] * sy + est[i, 4] * cy
-    lim = cfg[C_RP_LIMIT]
-    pitch = -_pid(fw_f, i, pid0 + 4 * PID_VX, gains, PID_VX, vsx, bvx, dt, False)
-    roll = -_pid(fw_f, i, pid0 + 4 * PID_VY, gains, PID_VY, vsy, bvy, dt, False)
-    fw_f[i, F_ATT_DES] = min(max(roll, -lim), lim)
-    fw_f[i, F_ATT_DES + 1] = min(max(pitch, -lim), lim)
-    raw = _pid(fw_f, i, pid0 + 4 * PID_VZ, gains, PID_VZ, vsz, est[i, 5], dt, False)
-    thrust = raw * cfg[C_THRUST_SCALE] + cfg[C_THRUST_BASE]
-    if thrust < cfg[C_THRUST_MIN]:
-        thrust = cfg[C_THRUST_MIN]
-    fw_f[i, F_ACT_THRUST] = min(max(thrust, 0.0), PWM_MAX)
+    bvx = est[3] * cy + est[4] * sy
+    bvy = -est[3] * sy + est[4] * cy
+    lim = fc.rp_limit
+    pitch = -_pid(f, PID_VX, fc, vsx, bvx, dt, False)
+    roll = -_pid(f, PID_VY, fc, vsy, bvy, dt, False)
+    f.att_des[0] = min(max(roll, -lim), lim)
+    f.att_des[1] = min(max(pitch, -lim), lim)
+    raw = _pid(f, PID_VZ, fc, vsz, est[5], dt, False)
+    thrust = raw * fc.thrust_scale + fc.thrust_base
+    if thrust < fc.thrust_min:
+        thrust = fc.thrust_min
+    f.act_thrust = min(max(thrust, 0.0), PWM_MAX)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _motors_off(fw_i: np.ndarray, pwm_out: np.ndarray, i: int) -> None:
+def _motors_off(f) -> None:
     for m in range(4):
-        pwm_out[i, m] = 0.0
-    fw_i[i, I_MOTORS_ON] = 0
+        f.pwm[m] = 0.0
+    f.motors_on = False
 
 
 @njit(cache=True, error_model="numpy")
-def _drone_tick(
-    fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, gains, cfg, est, now, pwm_out, i
-) -> None:
-    tick = fw_i[i, I_TICK]
-    fw_i[i, I_TICK] = tick + 1
-    if fw_i[i, I_LOCKED] != 0:
-        _motors_off(fw_i, pwm_out, i)
+def drone_tick(f, fc, est, now: float) -> None:
+    """One firmware tick of one drone (record ``f``) at ``now`` s: HL planner and position
+    loop every ``pos_div`` ticks, watchdog, attitude and rate loops every ``att_div``
+    ticks, mixer -> ``f.pwm``."""
+    tick = f.tick
+    f.tick = tick + 1
+    if f.locked:
+        _motors_off(f)
         return
-    run_pos = tick % int(cfg[C_POS_DIV]) == 0
-    run_att = tick % int(cfg[C_ATT_DIV]) == 0
+    run_pos = tick % fc.pos_div == 0
+    run_att = tick % fc.att_div == 0
     if run_pos:
-        _hl_step(fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, est, i, now)
+        _hl_step(f, est, now)
 
     # supervisor watchdog (streaming only, motors on)
     level = False
-    if fw_i[i, I_PRIORITY] == PRIO_STREAM and fw_i[i, I_MOTORS_ON] != 0:
-        inactive = now - fw_f[i, F_SP_TIME]
-        if inactive > cfg[C_WDT_LOCK]:
-            fw_i[i, I_LOCKED] = 1
-            fw_i[i, I_LEVEL_OUT] = 0
-            fw_i[i, I_EVENTS] |= EV_LOCKED
-            fw_f[i, F_EVENT_TIME] = now
-            _motors_off(fw_i, pwm_out, i)
+    if f.priority == PRIO_STREAM and f.motors_on:
+        inactive = now - f.sp_time
+        if inactive > fc.wdt_lock:
+            f.locked = True
+            f.level_out = False
+            f.events |= EV_LOCKED
+            f.event_time = now
+            _motors_off(f)
             return
-        level = inactive > cfg[C_WDT_LEVEL]
-    if level and fw_i[i, I_LEVEL_OUT] == 0:
-        fw_i[i, I_EVENTS] |= EV_LEVEL_OUT
-        fw_f[i, F_EVENT_TIME] = now
-    fw_i[i, I_LEVEL_OUT] = 1 if level else 0
+        level = inactive > fc.wdt_level
+    if level and not f.level_out:
+        f.events |= EV_LEVEL_OUT
+        f.event_time = now
+    f.level_out = level
 
     # effective setpoint modes (supervisorOverrideSetpoint)
-    mx = fw_i[i, I_MODE_X]
-    my = fw_i[i, I_MODE_Y]
-    mz = fw_i[i, I_MODE_Z]
-    myaw = fw_i[i, I_MODE_YAW]
-    mrp = fw_i[i, I_MODE_RP]
-    sp_roll = fw_f[i, F_SP_ROLL]
-    sp_pitch = fw_f[i, F_SP_PITCH]
-    yaw_rate = fw_f[i, F_SP_YAWRATE]
+    mx = f.mode_x
+    my = f.mode_y
+    mz = f.mode_z
+    myaw = f.mode_yaw
+    mrp = f.mode_rp
+    sp_roll = f.sp_roll
+    sp_pitch = f.sp_pitch
+    yaw_rate = f.sp_yawrate
     if level:
         mx = MODE_DISABLE
         my = MODE_DISABLE
@@ -772,112 +707,66 @@ def _drone_tick(
         sp_pitch = 0.0
         yaw_rate = 0.0
     packed = mx + 3 * my + 9 * mz + 27 * myaw + 81 * mrp
-    if packed != fw_i[i, I_PREV_MODES]:
-        _reset_all_pids(fw_f, est, i)
-        fw_i[i, I_PREV_MODES] = packed
+    if packed != f.prev_modes:
+        _reset_all_pids(f, est)
+        f.prev_modes = packed
 
-    att_dt = cfg[C_ATT_DT]
+    att_dt = fc.att_dt
+    att_des = f.att_des
     if run_att:
         if myaw == MODE_VELOCITY:
-            fw_f[i, F_ATT_DES + 2] = cap_angle_deg(
-                fw_f[i, F_ATT_DES + 2] + math.degrees(yaw_rate) * att_dt
-            )
+            att_des[2] = cap_angle_deg(att_des[2] + math.degrees(yaw_rate) * att_dt)
         elif myaw == MODE_ABS:
-            fw_f[i, F_ATT_DES + 2] = math.degrees(fw_f[i, F_SP_YAW])
-        fw_f[i, F_ATT_DES + 2] = cap_angle_deg(fw_f[i, F_ATT_DES + 2])
+            att_des[2] = math.degrees(f.sp_yaw)
+        att_des[2] = cap_angle_deg(att_des[2])
     if run_pos:
-        _position_controller(fw_f, fw_i, gains, cfg, est, i, mx, my, mz)
+        _position_controller(f, fc, est, mx, my, mz)
     if mz == MODE_DISABLE:
-        fw_f[i, F_ACT_THRUST] = fw_f[i, F_SP_THRUST]
+        f.act_thrust = f.sp_thrust
+    ctrl = f.ctrl
     if run_att:
         if mx == MODE_DISABLE or my == MODE_DISABLE:
-            fw_f[i, F_ATT_DES] = math.degrees(sp_roll)
-            fw_f[i, F_ATT_DES + 1] = -math.degrees(sp_pitch)
-        roll = math.degrees(est[i, 6])
-        pitch = -math.degrees(est[i, 7])
-        yaw = math.degrees(est[i, 8])
-        p0 = F_PID
-        rr = _pid(fw_f, i, p0 + 4 * PID_ROLL, gains, PID_ROLL, fw_f[i, F_ATT_DES], roll,
-                  att_dt, False)  # fmt: skip
-        pr = _pid(fw_f, i, p0 + 4 * PID_PITCH, gains, PID_PITCH, fw_f[i, F_ATT_DES + 1], pitch,
-                  att_dt, False)  # fmt: skip
-        yr = _pid(fw_f, i, p0 + 4 * PID_YAW, gains, PID_YAW, fw_f[i, F_ATT_DES + 2], yaw,
-                  att_dt, True)  # fmt: skip
-        fw_f[i, F_RATE_DES] = rr
-        fw_f[i, F_RATE_DES + 1] = pr
-        fw_f[i, F_RATE_DES + 2] = yr
-        gx = math.degrees(est[i, 9])
-        gy = -math.degrees(est[i, 10])
-        gz = math.degrees(est[i, 11])
-        fw_f[i, F_CTRL] = saturate_int16(
-            _pid(fw_f, i, p0 + 4 * PID_ROLL_RATE, gains, PID_ROLL_RATE, rr, gx, att_dt, False)
-        )
-        fw_f[i, F_CTRL + 1] = saturate_int16(
-            _pid(fw_f, i, p0 + 4 * PID_PITCH_RATE, gains, PID_PITCH_RATE, pr, gy, att_dt, False)
-        )
-        fw_f[i, F_CTRL + 2] = -saturate_int16(
-            _pid(fw_f, i, p0 + 4 * PID_YAW_RATE, gains, PID_YAW_RATE, yr, gz, att_dt, False)
-        )
-    thrust = fw_f[i, F_ACT_THRUST]
+            att_des[0] = math.degrees(sp_roll)
+            att_des[1] = -math.degrees(sp_pitch)
+        roll = math.degrees(est[6])
+        pitch = -math.degrees(est[7])
+        yaw = math.degrees(est[8])
+        rr = _pid(f, PID_ROLL, fc, att_des[0], roll, att_dt, False)
+        pr = _pid(f, PID_PITCH, fc, att_des[1], pitch, att_dt, False)
+        yr = _pid(f, PID_YAW, fc, att_des[2], yaw, att_dt, True)
+        f.rate_des[0] = rr
+        f.rate_des[1] = pr
+        f.rate_des[2] = yr
+        gx = math.degrees(est[9])
+        gy = -math.degrees(est[10])
+        gz = math.degrees(est[11])
+        ctrl[0] = saturate_int16(_pid(f, PID_ROLL_RATE, fc, rr, gx, att_dt, False))
+        ctrl[1] = saturate_int16(_pid(f, PID_PITCH_RATE, fc, pr, gy, att_dt, False))
+        ctrl[2] = -saturate_int16(_pid(f, PID_YAW_RATE, fc, yr, gz, att_dt, False))
+    thrust = f.act_thrust
     if thrust == 0.0:
-        fw_f[i, F_CTRL] = 0.0
-        fw_f[i, F_CTRL + 1] = 0.0
-        fw_f[i, F_CTRL + 2] = 0.0
-        _reset_all_pids(fw_f, est, i)
-        fw_f[i, F_ATT_DES + 2] = math.degrees(est[i, 8])
-        _motors_off(fw_i, pwm_out, i)
+        ctrl[0] = 0.0
+        ctrl[1] = 0.0
+        ctrl[2] = 0.0
+        _reset_all_pids(f, est)
+        att_des[2] = math.degrees(est[8])
+        _motors_off(f)
         return
-    _mix(thrust, fw_f[i, F_CTRL], fw_f[i, F_CTRL + 1], fw_f[i, F_CTRL + 2], pwm_out, i)
-    on = pwm_out[i, 0] > 0.0 or pwm_out[i, 1] > 0.0 or pwm_out[i, 2] > 0.0 or pwm_out[i, 3] > 0.0
-    fw_i[i, I_MOTORS_ON] = 1 if on else 0
+    pwm = f.pwm
+    _mix(thrust, ctrl[0], ctrl[1], ctrl[2], pwm)
+    f.motors_on = pwm[0] > 0.0 or pwm[1] > 0.0 or pwm[2] > 0.0 or pwm[3] > 0.0
 
 
 @njit(cache=True, error_model="numpy")
-def firmware_tick_range(
-    fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, gains, cfg, est, now, pwm_out,
-    lo: int, hi: int,
-) -> None:  # fmt: skip
-    """:func:`firmware_tick` for drones ``lo .. hi - 1`` only (one world of a batch)."""
+def firmware_tick_range(fw, fc, lps, now: float, lo: int, hi: int) -> None:
+    """One firmware tick (1 / rate_hz s) at ``now`` s of drones ``lo .. hi - 1``.
+
+    ``fw`` (N,) FIRMWARE records (updated in place; the motor PWM of M1..M4, 0..65535,
+    in ``pwm``), ``fc`` the FIRMWARE_CONFIG record, ``lps`` (N,) POSITIONING records whose
+    ``est`` the firmware reads (module docstring). Allocates nothing; callable from
+    Python (``fc = cfg[0]``) or from another ``@njit`` function."""
     for i in range(lo, hi):
-        _drone_tick(
-            fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, gains, cfg, est, now,
-            pwm_out, i,
-        )  # fmt: skip
-
-
-@njit(cache=True, error_model="numpy")
-def firmware_tick(
-    fw_f: np.ndarray,
-    fw_i: np.ndarray,
-    plan_coef: np.ndarray,
-    traj_coef: np.ndarray,
-    traj_dur: np.ndarray,
-    traj_table: np.ndarray,
-    gains: np.ndarray,
-    cfg: np.ndarray,
-    est: np.ndarray,
-    now: float,
-    pwm_out: np.ndarray,
-) -> None:
-    """Advance the firmware of all N drones by one tick (1 / rate_hz s) at time ``now``.
-
-    Signature: ``firmware_tick(fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table,
-    gains, cfg, est, now, pwm_out)``; the first eight are ``Firmware.state_arrays()``:
-
-    * ``fw_f`` (N, NF) float64 and ``fw_i`` (N, NI) int64: per-drone state (``F_*``/``I_*``
-      column constants of this module), updated in place;
-    * ``plan_coef`` (N, 4, 8) float64: the HL's planned polynomial (x, y, z, yaw);
-    * ``traj_coef`` (N, MAX_PIECES, 4, 8), ``traj_dur`` (N, MAX_PIECES) float64 and
-      ``traj_table`` (N, NUM_TRAJECTORY_DEFINITIONS, 2) int64 (offset, n_pieces):
-      trajectory memory (read only here);
-    * ``gains`` (N_PID, NG), ``cfg`` (NC,) float64: configuration (read only);
-    * ``est`` (N, 12) float64: state estimates (module docstring), ``now`` in s;
-    * ``pwm_out`` (N, 4) float64: written with the PWM of M1..M4 (0..65535).
-
-    Callable from Python or from another ``@njit`` function; allocates nothing.
-    """
-    firmware_tick_range(fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, gains, cfg,
-                        est, now, pwm_out, 0, fw_f.shape[0])  # fmt: skip
+        drone_tick(fw[i], fc, lps[i].est, now)
 
 
 # --------------------------------------------------------------------------- Python API
@@ -904,16 +793,10 @@ class Firmware:
             raise ValueError(f"Firmware.n must be an int >= 1, got {n!r}")
         self.n = int(n)
         self.config = config if config is not None else FirmwareConfig()
-        self._gains = build_gains(self.config)
-        self._cfg = build_cfg(self.config)
-        self._fw_f = np.zeros((self.n, NF))
-        self._fw_i = np.zeros((self.n, NI), dtype=np.int64)
-        self._plan_coef = np.zeros((self.n, 4, 8))
-        self._traj_coef = np.zeros((self.n, MAX_PIECES, 4, 8))
-        self._traj_dur = np.zeros((self.n, MAX_PIECES))
-        self._traj_table = np.zeros((self.n, NUM_TRAJECTORY_DEFINITIONS, 2), dtype=np.int64)
+        self.config_record = config_record(self.config)
+        self.state = np.zeros(self.n, dtype=FIRMWARE)
+        self._est = np.zeros(self.n, dtype=POSITIONING)  # the estimate of tick()
         self._trajs: list[dict[int, tuple[np.ndarray, np.ndarray]]] = [{} for _ in range(self.n)]
-        self._pwm = np.zeros((self.n, 4))
         self.events: list[tuple[float, int, str]] = []
         self._groups = np.zeros(self.n, dtype=np.int64)
         if groups is not None:
@@ -938,58 +821,46 @@ class Firmware:
             if flying is None
             else np.asarray(flying, dtype=bool).reshape(self.n)
         )
-        self._fw_f[:] = 0.0
-        self._fw_i[:] = 0
-        self._plan_coef[:] = 0.0
-        self._traj_coef[:] = 0.0
-        self._traj_dur[:] = 0.0
-        self._traj_table[:] = 0
+        st = self.state
+        st[:] = np.zeros(1, dtype=FIRMWARE)
         self._trajs = [{} for _ in range(self.n)]
         self.events = []
-        self._fw_i[:, I_GROUP] = self._groups
-        self._fw_i[:, I_PREV_MODES] = -1
-        self._fw_f[:, F_HL_POS : F_HL_POS + 3] = pos
-        self._fw_f[:, F_HL_YAW] = yaw
-        self._fw_f[:, F_ATT_DES + 2] = np.degrees(yaw)
-        self._fw_f[:, F_TRAJ_SCALE] = 1.0
+        st["group"] = self._groups
+        st["prev_modes"] = -1
+        st["hl_pos"] = pos
+        st["hl_yaw"] = yaw
+        st["att_des"][:, 2] = np.degrees(yaw)
+        st["traj_scale"] = 1.0
         for i in np.flatnonzero(flying):
-            self._plan_coef[i, :3, 0] = pos[i]
-            self._plan_coef[i, 3, 0] = yaw[i]
-            self._fw_f[i, F_PLAN_T0] = 0.0
-            self._fw_f[i, F_PLAN_DUR] = 1.0
-            self._fw_i[i, I_HL_STATE] = HL_FLYING
-            self._fw_i[i, I_HL_TYPE] = PLAN_PLANNED
-            self._fw_i[i, I_PRIORITY] = PRIO_HL
+            f = st[i]
+            f["plan_coef"][:3, 0] = pos[i]
+            f["plan_coef"][3, 0] = yaw[i]
+            f["plan_t0"] = 0.0
+            f["plan_dur"] = 1.0
+            f["hl_state"] = HL_FLYING
+            f["hl_type"] = PLAN_PLANNED
+            f["priority"] = PRIO_HL
 
-    def state_arrays(self) -> tuple[np.ndarray, ...]:
-        """(fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, gains, cfg): the arrays
-        passed to :func:`firmware_tick` (live views: the kernel updates them in place)."""
-        return (
-            self._fw_f,
-            self._fw_i,
-            self._plan_coef,
-            self._traj_coef,
-            self._traj_dur,
-            self._traj_table,
-            self._gains,
-            self._cfg,
-        )
+    @property
+    def pwm(self) -> np.ndarray:
+        """(n, 4) motor PWM of M1..M4 written by the latest tick (a view)."""
+        return self.state["pwm"]
 
     def tick(self, now: float, est) -> np.ndarray:
         """One firmware tick for all drones at ``now`` s; returns PWM (n, 4) of M1..M4."""
-        est = self._check_est(est)
-        firmware_tick(*self.state_arrays(), est, float(now), self._pwm)
+        self._est["est"] = self._check_est(est)
+        firmware_tick_range(self.state, self.config_record[0], self._est, float(now), 0, self.n)
         self.poll_events()
-        return self._pwm.copy()
+        return self.state["pwm"].copy()
 
     def poll_events(self) -> None:
         """Move events raised inside the kernel (landed, level-out, locked) to ``events``.
         Called by :meth:`tick`; call it after running the kernel from a fused loop."""
-        flags = self._fw_i[:, I_EVENTS]
+        flags = self.state["events"]
         if not flags.any():
             return
         for i in np.flatnonzero(flags):
-            t = float(self._fw_f[i, F_EVENT_TIME])
+            t = float(self.state["event_time"][i])
             f = int(flags[i])
             if f & EV_LANDED:
                 self.events.append((t, int(i), "landed: high-level planner idle, motors off"))
@@ -1002,26 +873,27 @@ class Firmware:
     def lock(self, drone: int, now: float = float("nan"), reason: str = "crash") -> None:
         """Switch drone's motors off and lock it until :meth:`reset` (e.g. after a crash)."""
         self._check_drone(drone)
-        self._fw_i[drone, I_LOCKED] = 1
-        self._fw_i[drone, I_MOTORS_ON] = 0
-        self._pwm[drone] = 0.0
+        f = self.state[drone]
+        f["locked"] = True
+        f["motors_on"] = False
+        f["pwm"] = 0.0
         self.events.append((float(now), drone, f"locked: {reason}"))
 
     # ------------------------------------------------------------------ read-only views
     @property
     def locked(self) -> np.ndarray:
         """(n,) bool: locked drones (motors off until reset)."""
-        return self._fw_i[:, I_LOCKED] != 0
+        return self.state["locked"].copy()
 
     @property
     def motors_on(self) -> np.ndarray:
         """(n,) bool: drones whose last tick commanded any motor above 0."""
-        return self._fw_i[:, I_MOTORS_ON] != 0
+        return self.state["motors_on"].copy()
 
     @property
     def groups(self) -> np.ndarray:
         """(n,) int: group bitmasks."""
-        return self._fw_i[:, I_GROUP].copy()
+        return self.state["group"].copy()
 
     def set_group_mask(self, drone: int, mask: int) -> None:
         """Set a drone's group bitmask (the firmware's ``set_group_mask``)."""
@@ -1029,7 +901,7 @@ class Firmware:
         if not (isinstance(mask, (int, np.integer)) and 0 <= mask <= 255):
             raise ValueError(f"group mask must be an int in 0..255, got {mask!r}")
         self._groups[drone] = mask
-        self._fw_i[drone, I_GROUP] = mask
+        self.state["group"][drone] = mask
 
     @property
     def mode(self) -> np.ndarray:
@@ -1039,38 +911,34 @@ class Firmware:
     def mode_of(self, drone: int) -> Mode:
         """The :class:`Mode` of one drone."""
         self._check_drone(drone)
-        fi = self._fw_i[drone]
-        if fi[I_LOCKED]:
+        f = self.state[drone]
+        if f["locked"]:
             return Mode.LOCKED
-        if fi[I_PRIORITY] == PRIO_STREAM:
-            if fi[I_LEVEL_OUT]:
+        if f["priority"] == PRIO_STREAM:
+            if f["level_out"]:
                 return Mode.LEVEL_OUT
-            return _STREAM_KIND_TO_MODE[int(fi[I_SP_KIND])]
-        if fi[I_HL_STATE] in (HL_FLYING, HL_LANDING):
+            return _STREAM_KIND_TO_MODE[int(f["sp_kind"])]
+        if f["hl_state"] in (HL_FLYING, HL_LANDING):
             return Mode.HL
         return Mode.IDLE
 
     def hl_state(self, drone: int) -> str:
         """Name of the HL planner state of a drone: IDLE, FLYING, LANDING or DISABLED."""
         self._check_drone(drone)
-        return _HL_STATE_NAMES[int(self._fw_i[drone, I_HL_STATE])]
+        return _HL_STATE_NAMES[int(self.state["hl_state"][drone])]
 
     def setpoint(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Stored setpoint position (m), velocity (m/s), acceleration (m/s^2), (n, 3) each:
         what the controller tracks (HL setpoints are refreshed at 100 Hz)."""
-        f = self._fw_f
-        return (
-            f[:, F_SP_POS : F_SP_POS + 3].copy(),
-            f[:, F_SP_VEL : F_SP_VEL + 3].copy(),
-            f[:, F_SP_ACC : F_SP_ACC + 3].copy(),
-        )
+        st = self.state
+        return st["sp_pos"].copy(), st["sp_vel"].copy(), st["sp_acc"].copy()
 
     def plan_eval(self, drone: int, t: float) -> np.ndarray | None:
         """The HL plan of a drone at time ``t`` s as (11,): position (3), velocity (3),
         acceleration (3), yaw, yaw rate; None when the planner is idle or disabled."""
         self._check_drone(drone)
         out = np.zeros(11)
-        ok = hl_eval(*self.state_arrays()[:6], drone, float(t), out)
+        ok = hl_eval(self.state, drone, float(t), out)
         return out if ok else None
 
     # ------------------------------------------------------------------ commands
@@ -1094,18 +962,18 @@ class Firmware:
         if isinstance(cmd, UploadTrajectory):
             self._upload(drone, cmd)
             return
-        if self._fw_i[drone, I_LOCKED]:
+        if self.state["locked"][drone]:
             self.events.append((now, drone, f"{name} refused: drone is locked"))
             return
         if isinstance(cmd, (Takeoff, Land, GoTo, HighLevelStop, StartTrajectory)):
             mask = cmd.group_mask
-            if not (mask == 0 or (mask & int(self._fw_i[drone, I_GROUP])) != 0):
+            if not (mask == 0 or (mask & int(self.state["group"][drone])) != 0):
                 self.events.append(
                     (
                         now,
                         drone,
                         f"{name} ignored: group mask {mask} does not match group "
-                        f"{int(self._fw_i[drone, I_GROUP])}",
+                        f"{int(self.state['group'][drone])}",
                     )
                 )
                 return
@@ -1113,12 +981,11 @@ class Firmware:
         elif isinstance(cmd, (PositionSetpoint, VelocitySetpoint, FullStateSetpoint, StopSetpoint)):
             self._stream(drone, cmd, now)
         elif isinstance(cmd, NotifyStop):
-            fi = self._fw_i[drone]
-            ff = self._fw_f[drone]
-            fi[I_PRIORITY] = PRIO_HL
-            ff[F_HL_POS : F_HL_POS + 3] = est[drone, 0:3]
-            ff[F_HL_VEL : F_HL_VEL + 3] = est[drone, 3:6]
-            ff[F_HL_YAW] = est[drone, 8]
+            f = self.state[drone]
+            f["priority"] = PRIO_HL
+            f["hl_pos"] = est[drone, 0:3]
+            f["hl_vel"] = est[drone, 3:6]
+            f["hl_yaw"] = est[drone, 8]
         else:
             raise ValueError(f"Firmware.submit: unknown command type {name}")
 
@@ -1132,20 +999,21 @@ class Firmware:
         return ev[0:3], ev[3:6], ev[6:9], float(ev[9]), float(ev[10])
 
     def _set_plan(self, drone: int, now: float, duration: float, state: int) -> None:
-        self._fw_f[drone, F_PLAN_T0] = now
-        self._fw_f[drone, F_PLAN_DUR] = duration
-        self._fw_i[drone, I_HL_TYPE] = PLAN_PLANNED
-        self._fw_i[drone, I_HL_STATE] = state
+        f = self.state[drone]
+        f["plan_t0"] = now
+        f["plan_dur"] = duration
+        f["hl_type"] = PLAN_PLANNED
+        f["hl_state"] = state
 
     def _high_level(self, drone: int, cmd, now: float, est: np.ndarray) -> None:
-        fi = self._fw_i[drone]
-        state = int(fi[I_HL_STATE])
+        f = self.state[drone]
+        state = int(f["hl_state"])
         name = type(cmd).__name__
         if isinstance(cmd, HighLevelStop):
-            fi[I_HL_STATE] = HL_IDLE
+            f["hl_state"] = HL_IDLE
             return
         pos, vel, acc, yaw, yaw_rate = self._start_state(drone, now, est)
-        coef = self._plan_coef[drone]
+        coef = f["plan_coef"]
         if isinstance(cmd, Takeoff):
             if state != HL_IDLE:
                 self.events.append(
@@ -1180,17 +1048,16 @@ class Firmware:
             self._set_plan(drone, now, cmd.duration, HL_FLYING)
         elif isinstance(cmd, StartTrajectory):
             tid = cmd.trajectory_id
-            if tid >= NUM_TRAJECTORY_DEFINITIONS or self._traj_table[drone, tid, 1] == 0:
+            if tid >= NUM_TRAJECTORY_DEFINITIONS or f["traj_table"][tid, 1] == 0:
                 self.events.append((now, drone, f"{name} refused: trajectory {tid} is not defined"))
                 return
-            ff = self._fw_f[drone]
-            ff[F_TRAJ_SHIFT : F_TRAJ_SHIFT + 3] = 0.0
+            f["traj_shift"] = 0.0
             if cmd.relative:
                 out = np.zeros(11)
-                off, npieces = self._traj_table[drone, tid]
+                off, npieces = f["traj_table"][tid]
                 trajectory_eval(
-                    self._traj_coef[drone],
-                    self._traj_dur[drone],
+                    f["traj_coef"],
+                    f["traj_dur"],
                     int(off),
                     int(npieces),
                     0.0,
@@ -1199,42 +1066,42 @@ class Firmware:
                     np.zeros(3),
                     out,
                 )
-                ff[F_TRAJ_SHIFT : F_TRAJ_SHIFT + 3] = pos - out[0:3]
-            ff[F_TRAJ_T0] = now
-            ff[F_TRAJ_SCALE] = cmd.time_scale
-            fi[I_TRAJ_ID] = tid
-            fi[I_TRAJ_REVERSED] = 1 if cmd.reversed else 0
-            fi[I_HL_TYPE] = PLAN_TRAJECTORY
-            fi[I_HL_STATE] = HL_FLYING
+                f["traj_shift"] = pos - out[0:3]
+            f["traj_t0"] = now
+            f["traj_scale"] = cmd.time_scale
+            f["traj_id"] = tid
+            f["traj_reversed"] = bool(cmd.reversed)
+            f["hl_type"] = PLAN_TRAJECTORY
+            f["hl_state"] = HL_FLYING
 
     def _stream(self, drone: int, cmd, now: float) -> None:
-        fi = self._fw_i[drone]
-        ff = self._fw_f[drone]
-        if PRIO_STREAM < fi[I_PRIORITY]:
+        f = self.state[drone]
+        if PRIO_STREAM < f["priority"]:
             return
-        ff[F_SP_POS : F_SP_THRUST + 1] = 0.0
+        for name in SETPOINT_VALUES:
+            f[name] = 0.0
         if isinstance(cmd, PositionSetpoint):
-            ff[F_SP_POS : F_SP_POS + 3] = (cmd.x, cmd.y, cmd.z)
-            ff[F_SP_YAW] = cmd.yaw
+            f["sp_pos"] = (cmd.x, cmd.y, cmd.z)
+            f["sp_yaw"] = cmd.yaw
             modes, kind = (MODE_ABS, MODE_ABS, MODE_ABS, MODE_ABS), KIND_POSITION
         elif isinstance(cmd, VelocitySetpoint):
-            ff[F_SP_VEL : F_SP_VEL + 3] = (cmd.vx, cmd.vy, cmd.vz)
-            ff[F_SP_YAWRATE] = cmd.yaw_rate
+            f["sp_vel"] = (cmd.vx, cmd.vy, cmd.vz)
+            f["sp_yawrate"] = cmd.yaw_rate
             modes, kind = (MODE_VELOCITY,) * 4, KIND_VELOCITY
         elif isinstance(cmd, FullStateSetpoint):
-            ff[F_SP_POS : F_SP_POS + 3] = cmd.pos
-            ff[F_SP_VEL : F_SP_VEL + 3] = cmd.vel
-            ff[F_SP_ACC : F_SP_ACC + 3] = cmd.acc
-            ff[F_SP_YAW] = cmd.yaw
+            f["sp_pos"] = cmd.pos
+            f["sp_vel"] = cmd.vel
+            f["sp_acc"] = cmd.acc
+            f["sp_yaw"] = cmd.yaw
             modes, kind = (MODE_ABS, MODE_ABS, MODE_ABS, MODE_ABS), KIND_FULLSTATE
         else:  # StopSetpoint: null setpoint, motors off
             modes, kind = (MODE_DISABLE,) * 4, KIND_STOP
-        fi[I_MODE_X], fi[I_MODE_Y], fi[I_MODE_Z], fi[I_MODE_YAW] = modes
-        fi[I_MODE_RP] = MODE_DISABLE
-        fi[I_SP_KIND] = kind
-        ff[F_SP_TIME] = now
-        fi[I_PRIORITY] = PRIO_STREAM
-        fi[I_HL_STATE] = HL_IDLE  # a streaming setpoint stops the high-level planner
+        f["mode_x"], f["mode_y"], f["mode_z"], f["mode_yaw"] = modes
+        f["mode_rp"] = MODE_DISABLE
+        f["sp_kind"] = kind
+        f["sp_time"] = now
+        f["priority"] = PRIO_STREAM
+        f["hl_state"] = HL_IDLE  # a streaming setpoint stops the high-level planner
 
     def _upload(self, drone: int, cmd: UploadTrajectory) -> None:
         tid = cmd.trajectory_id
@@ -1248,13 +1115,14 @@ class Firmware:
         trajs[tid] = (coeffs, durations)
         check_memory_fits(sum(len(d) for _, d in trajs.values()))
         self._trajs[drone] = trajs
-        self._traj_table[drone] = 0
+        f = self.state[drone]
+        f["traj_table"] = 0
         offset = 0
         for k in sorted(trajs):
             c, d = trajs[k]
-            self._traj_coef[drone, offset : offset + len(d)] = c
-            self._traj_dur[drone, offset : offset + len(d)] = d
-            self._traj_table[drone, k] = (offset, len(d))
+            f["traj_coef"][offset : offset + len(d)] = c
+            f["traj_dur"][offset : offset + len(d)] = d
+            f["traj_table"][k] = (offset, len(d))
             offset += len(d)
 
     # ------------------------------------------------------------------ checks

@@ -45,8 +45,6 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-from numba import prange, types
-from numba.experimental import structref
 
 from mapf_envs.commands import (
     FullStateSetpoint,
@@ -61,33 +59,24 @@ from mapf_envs.commands import (
     UploadTrajectory,
     VelocitySetpoint,
 )
-from mapf_envs.sim.firmware import (
-    MOTOR_POSITIONS,
-    MOTOR_SPIN,
-    Firmware,
-    FirmwareConfig,
-    firmware_tick_range,
-)
+from mapf_envs.sim.firmware import MOTOR_POSITIONS, MOTOR_SPIN, Firmware, FirmwareConfig
 from mapf_envs.sim.params import CrazyflieParams, EffectFlags
-from mapf_envs.sim.physics_numpy import (
-    REASON_NAMES,
-    NumpyPhysics,
-    compute_wrench_world,
-    motor_update_range,
-    physics_step_world,
-    pwm_to_rpm_range,
-)
-from mapf_envs.sim.physics_pybullet import PyBulletPhysics, absorb_poses, world_wrench
+from mapf_envs.sim.physics_numpy import REASON_NAMES, NumpyPhysics
+from mapf_envs.sim.physics_pybullet import PyBulletPhysics
 from mapf_envs.sim.positioning import (
     N_NOISE,
     LpsConfig,
-    LpsState,
-    lps_update_range,
-    pack_config,
-    write_estimate,
+    positioning_config,
+    stationary_records,
     write_estimate_range,
 )
-from planners.jitcache import njit
+from mapf_envs.sim.state import SimState
+from mapf_envs.sim.step import (
+    pybullet_absorb_prepare,
+    pybullet_prepare,
+    run_numpy_block,
+    run_numpy_block_parallel,
+)
 
 _COMMAND_TYPES = (
     Takeoff,
@@ -166,233 +155,6 @@ class FleetStatus:
     """uint8 bitmask of the current contacts: 1 floor, 2 obstacle, 4 drone."""
     rpm_mode: np.ndarray
     """bool: driven by ``set_rpm`` (firmware bypassed)."""
-
-
-# ----------------------------------------------------------------------------------------
-# kernels
-
-
-@njit(cache=True, error_model="numpy")
-def _estimate_and_command(
-    step, dt, spu, perfect, noise, u, lo, hi,
-    pos, vel, quat, omega, crashed,
-    lps_consts, fast, bias, error, outliers, err_vel, est,
-    fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, gains, cfg,
-    params, rpm_mode, rpm_override, pwm, rpm_cmd,
-) -> int:  # fmt: skip
-    """Positioning + firmware tick + PWM -> commanded rpm for one step of the drones
-    ``lo .. hi - 1``; returns the next noise row index ``u``."""
-    refresh = step % spu == 0
-    if refresh and not perfect:
-        lps_update_range(noise[u], lps_consts, fast, bias, error, outliers, err_vel, lo, hi)
-        u += 1
-    write_estimate_range(pos, vel, quat, omega, error, err_vel, perfect, refresh, est, lo, hi)
-    firmware_tick_range(fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, gains, cfg,
-                        est, step * dt, pwm, lo, hi)  # fmt: skip
-    pwm_to_rpm_range(pwm, rpm_cmd, params, lo, hi)
-    for i in range(lo, hi):
-        if rpm_mode[i]:
-            for m in range(4):
-                rpm_cmd[i, m] = rpm_override[i, m]
-    return u
-
-
-@njit(cache=True, error_model="numpy")
-def _world_block(
-    k, step0, dt, spu, perfect, noise, lo, hi,
-    pos, vel, quat, omega, rpm, boxes, arena, params, effects, motor_xy,
-    torque_sign, crashed, reason, other, crash_step, contact,
-    lps_consts, fast, bias, error, outliers, err_vel, est,
-    fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, gains, cfg,
-    rpm_mode, rpm_override, pwm, rpm_cmd, force, torque, prev_pos, thrust_ratio,
-) -> None:  # fmt: skip
-    """``k`` fused steps (estimate, firmware, motors, forces, integration, contacts) of the
-    one world made of drones ``lo .. hi - 1``. Worlds share nothing writable, so stepping
-    them one after the other or in parallel gives the same bits."""
-    u = 0
-    for s in range(k):
-        step = step0 + s
-        u = _estimate_and_command(
-            step, dt, spu, perfect, noise, u, lo, hi, pos, vel, quat, omega, crashed,
-            lps_consts, fast, bias, error, outliers, err_vel, est,
-            fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, gains, cfg,
-            params, rpm_mode, rpm_override, pwm, rpm_cmd,
-        )  # fmt: skip
-        physics_step_world(
-            pos, vel, quat, omega, rpm, rpm_cmd, lo, hi, boxes, arena, params, effects,
-            motor_xy, torque_sign, dt, step + 1, crashed, reason, other, crash_step, contact,
-            force, torque, prev_pos, thrust_ratio,
-        )  # fmt: skip
-
-
-@njit(cache=True, error_model="numpy")
-def run_numpy_block(
-    k, step0, dt, spu, perfect, noise,
-    pos, vel, quat, omega, rpm, world_start, boxes, arena, params, effects, motor_xy,
-    torque_sign, crashed, reason, other, crash_step, contact,
-    lps_consts, fast, bias, error, outliers, err_vel, est,
-    fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, gains, cfg,
-    rpm_mode, rpm_override, pwm, rpm_cmd,
-) -> None:  # fmt: skip
-    """``k`` fused steps of the numpy backend without returning to Python, world by world."""
-    n = pos.shape[0]
-    force = np.zeros((n, 3))
-    torque = np.zeros((n, 3))
-    prev_pos = np.empty((n, 3))
-    thrust_ratio = np.empty(n)
-    for w in range(world_start.shape[0] - 1):
-        _world_block(
-            k, step0, dt, spu, perfect, noise, world_start[w], world_start[w + 1],
-            pos, vel, quat, omega, rpm, boxes, arena, params, effects, motor_xy,
-            torque_sign, crashed, reason, other, crash_step, contact,
-            lps_consts, fast, bias, error, outliers, err_vel, est,
-            fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, gains, cfg,
-            rpm_mode, rpm_override, pwm, rpm_cmd, force, torque, prev_pos, thrust_ratio,
-        )  # fmt: skip
-
-
-@njit(cache=True, error_model="numpy", parallel=True)
-def run_numpy_block_parallel(
-    k, step0, dt, spu, perfect, noise,
-    pos, vel, quat, omega, rpm, world_start, boxes, arena, params, effects, motor_xy,
-    torque_sign, crashed, reason, other, crash_step, contact,
-    lps_consts, fast, bias, error, outliers, err_vel, est,
-    fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, gains, cfg,
-    rpm_mode, rpm_override, pwm, rpm_cmd,
-) -> None:  # fmt: skip
-    """:func:`run_numpy_block` with the worlds spread over numba's threads (``prange``):
-    each world runs its ``k`` steps on one thread, so the result is bit-identical to the
-    serial kernel whatever the number of threads."""
-    n = pos.shape[0]
-    force = np.zeros((n, 3))
-    torque = np.zeros((n, 3))
-    prev_pos = np.empty((n, 3))
-    thrust_ratio = np.empty(n)
-    for w in prange(world_start.shape[0] - 1):
-        _world_block(
-            k, step0, dt, spu, perfect, noise, world_start[w], world_start[w + 1],
-            pos, vel, quat, omega, rpm, boxes, arena, params, effects, motor_xy,
-            torque_sign, crashed, reason, other, crash_step, contact,
-            lps_consts, fast, bias, error, outliers, err_vel, est,
-            fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, gains, cfg,
-            rpm_mode, rpm_override, pwm, rpm_cmd, force, torque, prev_pos, thrust_ratio,
-        )  # fmt: skip
-
-
-@njit(cache=True)
-def pybullet_prepare(
-    step, u, dt, spu, perfect, noise,
-    pos, vel, quat, omega, rpm, world_start, params, effects, motor_xy, torque_sign,
-    crashed, lps_consts, fast, bias, error, outliers, err_vel, est,
-    fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, gains, cfg,
-    rpm_mode, rpm_override, pwm, rpm_cmd, force, torque, thrust_ratio, pb_force, pb_torque,
-    active,
-) -> int:  # fmt: skip
-    """Everything of one pybullet-backend step before PyBullet: estimate, firmware, motor
-    model, forces -> (pb_force, pb_torque, active). Returns the next noise row index."""
-    n = pos.shape[0]
-    u = _estimate_and_command(
-        step, dt, spu, perfect, noise, u, 0, n, pos, vel, quat, omega, crashed,
-        lps_consts, fast, bias, error, outliers, err_vel, est,
-        fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, gains, cfg,
-        params, rpm_mode, rpm_override, pwm, rpm_cmd,
-    )  # fmt: skip
-    motor_update_range(rpm, rpm_cmd, crashed, dt, params, effects, 0, n)
-    compute_wrench_world(pos, vel, quat, rpm, 0, n, params, effects, motor_xy, torque_sign,
-                         force, torque, thrust_ratio)  # fmt: skip
-    world_wrench(quat, rpm, force, torque, params, pb_force, pb_torque, active)
-    return u
-
-
-@njit(cache=True)
-def pybullet_absorb_prepare(
-    more, new_pose, prev_vel, boxes, arena, pb_step, reason, other, crash_step, contact, near,
-    step, u, dt, spu, perfect, noise,
-    pos, vel, quat, omega, rpm, world_start, params, effects, motor_xy, torque_sign,
-    crashed, lps_consts, fast, bias, error, outliers, err_vel, est,
-    fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, gains, cfg,
-    rpm_mode, rpm_override, pwm, rpm_cmd, force, torque, thrust_ratio, pb_force, pb_torque,
-    active,
-) -> tuple[int, int]:  # fmt: skip
-    """Absorb the poses PyBullet returned and, when ``more`` and no drone is near a contact
-    (or non-finite), prepare the next step: one numba call per step in free flight.
-    Returns (next noise row, absorb_poses' count)."""
-    n_near = absorb_poses(
-        new_pose, pos, vel, quat, omega, prev_vel, dt, boxes, arena, params, pb_step,
-        crashed, reason, other, crash_step, contact, near,
-    )  # fmt: skip
-    if n_near == 0 and more:
-        u = pybullet_prepare(
-            step, u, dt, spu, perfect, noise,
-            pos, vel, quat, omega, rpm, world_start, params, effects, motor_xy, torque_sign,
-            crashed, lps_consts, fast, bias, error, outliers, err_vel, est,
-            fw_f, fw_i, plan_coef, traj_coef, traj_dur, traj_table, gains, cfg,
-            rpm_mode, rpm_override, pwm, rpm_cmd, force, torque, thrust_ratio, pb_force,
-            pb_torque, active,
-        )  # fmt: skip
-    return u, n_near
-
-
-# One pybullet-backend step per numba call: the ~50 arrays of that call go in one
-# structref (built once per ``step()`` call) instead of as arguments. Numba's dispatcher
-# type-checks and unboxes every argument, about 0.15 us each (8-10 us per call with the
-# arguments spread out, 1.5 us with the bundle); the arrays are shared, not copied.
-PB_BUNDLE_FIELDS = (
-    "new_pose", "prev_vel", "boxes", "arena", "reason", "other", "crash_step", "contact",
-    "near", "dt", "spu", "perfect",
-    "pos", "vel", "quat", "omega", "rpm", "world_start", "params", "effects", "motor_xy",
-    "torque_sign", "crashed", "lps_consts", "fast", "bias", "error", "outliers", "err_vel",
-    "est", "fw_f", "fw_i", "plan_coef", "traj_coef", "traj_dur", "traj_table", "gains", "cfg",
-    "rpm_mode", "rpm_override", "pwm", "rpm_cmd", "force", "torque", "thrust_ratio",
-    "pb_force", "pb_torque", "active",
-)  # fmt: skip
-
-
-@structref.register
-class PyBulletBundleType(types.StructRef):
-    """Numba type of :class:`PyBulletBundle`."""
-
-    def preprocess_fields(self, fields):
-        """Numba structref hook: drop literal types from the fields."""
-        return tuple((name, types.unliteral(typ)) for name, typ in fields)
-
-
-class PyBulletBundle(structref.StructRefProxy):
-    """The arrays (and dt, spu, perfect) of :func:`pybullet_absorb_prepare`, by reference;
-    fields in the order of ``PB_BUNDLE_FIELDS``."""
-
-
-structref.define_proxy(PyBulletBundle, PyBulletBundleType, list(PB_BUNDLE_FIELDS))
-
-
-@njit(cache=True)
-def pybullet_prepare_bundle(b, step, u, noise) -> int:
-    """:func:`pybullet_prepare` with its arrays taken from a :class:`PyBulletBundle`."""
-    return pybullet_prepare(
-        step, u, b.dt, b.spu, b.perfect, noise,
-        b.pos, b.vel, b.quat, b.omega, b.rpm, b.world_start, b.params, b.effects, b.motor_xy,
-        b.torque_sign, b.crashed, b.lps_consts, b.fast, b.bias, b.error, b.outliers,
-        b.err_vel, b.est, b.fw_f, b.fw_i, b.plan_coef, b.traj_coef, b.traj_dur, b.traj_table,
-        b.gains, b.cfg, b.rpm_mode, b.rpm_override, b.pwm, b.rpm_cmd, b.force, b.torque,
-        b.thrust_ratio, b.pb_force, b.pb_torque, b.active,
-    )  # fmt: skip
-
-
-@njit(cache=True)
-def pybullet_absorb_prepare_bundle(b, more, pb_step, step, u, noise) -> tuple[int, int]:
-    """:func:`pybullet_absorb_prepare` with its arrays taken from a :class:`PyBulletBundle`."""
-    return pybullet_absorb_prepare(
-        more, b.new_pose, b.prev_vel, b.boxes, b.arena, pb_step, b.reason, b.other,
-        b.crash_step, b.contact, b.near, step, u, b.dt, b.spu, b.perfect, noise,
-        b.pos, b.vel, b.quat, b.omega, b.rpm, b.world_start, b.params, b.effects, b.motor_xy,
-        b.torque_sign, b.crashed, b.lps_consts, b.fast, b.bias, b.error, b.outliers,
-        b.err_vel, b.est, b.fw_f, b.fw_i, b.plan_coef, b.traj_coef, b.traj_dur, b.traj_table,
-        b.gains, b.cfg, b.rpm_mode, b.rpm_override, b.pwm, b.rpm_cmd, b.force, b.torque,
-        b.thrust_ratio, b.pb_force, b.pb_torque, b.active,
-    )  # fmt: skip
-
-
-# ----------------------------------------------------------------------------------------
 
 
 def default_starts(n: int, hovering: bool, spacing: float = 0.5) -> np.ndarray:
@@ -516,24 +278,23 @@ class Fleet:
         if abs(self.firmware.config.rate_hz - self.rate_hz) > 1e-9:
             raise ValueError("firmware.rate_hz must equal rate_hz (one tick per physics step)")
         self.firmware.reset(body.pos, np.zeros(n), np.full(n, bool(hovering)))
-        self._fw = self.firmware.state_arrays()
 
-        self._lps_consts = pack_config(lps)
-        self._lps = LpsState.stationary(n, lps, self.rng)
-        self._err_vel = np.zeros((n, 3))
-        self._est = np.zeros((n, 12))
-        write_estimate(
-            body.pos, body.vel, body.quat, body.omega, self._lps.error, self._err_vel,
-            lps.perfect, True, self._est,
-        )  # fmt: skip
-        self._pwm = np.zeros((n, 4))
-        self._rpm_cmd = np.zeros((n, 4))
-        self._rpm_mode = np.zeros(n, dtype=np.bool_)
-        self._rpm_override = np.zeros((n, 4))
+        self._lps_config = positioning_config(lps, self._spu)
+        self._positioning = stationary_records(n, lps, self.rng)
+        write_estimate_range(self.physics.body, self._positioning, lps.perfect, True, 0, n)
+        # views into the records (written in place by the kernels)
+        self._est = self._positioning["est"]
+        self._pwm = self.firmware.state["pwm"]
+        self._rpm_mode = self.physics.body["rpm_mode"]
+        self._rpm_override = self.physics.body["rpm_override"]
         self._locked_crash = np.zeros(n, dtype=np.bool_)
         self.steps = 0
         self._closed = False
-        self._pb_bundle: tuple[tuple, PyBulletBundle] | None = None
+        ph = self.physics
+        self._sim = SimState(
+            ph.body, ph.contact, self._positioning, self.firmware.state, ph.work, ph.new_pose,
+            ph.worlds, ph.boxes, ph.config, self._lps_config, self.firmware.config_record,
+        )  # fmt: skip
 
     # ------------------------------------------------------------------ properties
     @property
@@ -549,9 +310,8 @@ class Fleet:
     def estimate(self) -> Estimate:
         """The estimate the firmware used at the latest tick (copies)."""
         s = self.physics.state
-        return Estimate(
-            self._est[:, 0:3].copy(), self._est[:, 3:6].copy(), s.quat.copy(), s.omega.copy()
-        )
+        est = self._est
+        return Estimate(est[:, 0:3].copy(), est[:, 3:6].copy(), s.quat.copy(), s.omega.copy())
 
     def status(self) -> FleetStatus:
         """Per-drone motors, lock, crash and contact status."""
@@ -703,60 +463,28 @@ class Fleet:
         self._after_block()
 
     def _run_numpy(self, k: int, noise: np.ndarray) -> None:
-        ph = self.physics
-        s, c, lp = ph.state, ph.contacts, self._lps
         kernel = run_numpy_block_parallel if self.parallel else run_numpy_block
-        kernel(
-            k, self.steps, self.dt, self._spu, self.lps.perfect, noise,
-            s.pos, s.vel, s.quat, s.omega, s.rpm, ph.world_start, ph.boxes, ph.arena, ph.p,
-            ph.e, ph.motor_xy, ph.torque_sign, c.crashed, c.reason, c.other, c.crash_step,
-            c.contact, self._lps_consts, lp.fast, lp.bias, lp.error, lp.outliers,
-            self._err_vel, self._est, *self._fw, self._rpm_mode, self._rpm_override,
-            self._pwm, self._rpm_cmd,
-        )  # fmt: skip
-        ph.steps += k
-
-    def _pybullet_bundle(self) -> PyBulletBundle:
-        """The arrays of the pybullet step kernels, by reference (see PB_BUNDLE_FIELDS).
-
-        Built once (about 20 us) and reused while every array is still the same object
-        (checking that costs about 2 us per ``step()`` call)."""
-        ph = self.physics
-        s, c, lp, fw = ph.state, ph.contacts, self._lps, self._fw
-        fields = (
-            ph.new_pose, ph.prev_vel, ph.boxes, ph.arena, c.reason, c.other, c.crash_step,
-            c.contact, ph.near, self.dt, self._spu, self.lps.perfect,
-            s.pos, s.vel, s.quat, s.omega, s.rpm, ph.world_start, ph.p, ph.e, ph.motor_xy,
-            ph.torque_sign, c.crashed, self._lps_consts, lp.fast, lp.bias, lp.error,
-            lp.outliers, self._err_vel, self._est, fw[0], fw[1], fw[2], fw[3], fw[4], fw[5],
-            fw[6], fw[7], self._rpm_mode, self._rpm_override, self._pwm, self._rpm_cmd,
-            ph.force, ph.torque, ph.thrust_ratio, ph.pb_force, ph.pb_torque, ph.active,
-        )  # fmt: skip
-        cached = self._pb_bundle
-        if cached is not None and all(a is b for a, b in zip(cached[0], fields, strict=True)):
-            return cached[1]
-        bundle = PyBulletBundle(*fields)
-        self._pb_bundle = (fields, bundle)
-        return bundle
+        kernel(self._sim, k, self.steps, noise)
+        self.physics.steps += k
 
     def _run_pybullet(self, k: int, noise: np.ndarray) -> None:
         """``k`` steps: per step the PyBullet calls (``push``) and one numba call that
         absorbs the poses and, in free flight, prepares the next step's wrenches."""
         ph = self.physics
-        bundle = self._pybullet_bundle()
+        sim = self._sim
         step0 = self.steps
-        u = pybullet_prepare_bundle(bundle, step0, 0, noise)
+        u = pybullet_prepare(sim, step0, 0, noise)
         push = ph.push
-        absorb_prepare = pybullet_absorb_prepare_bundle
+        absorb_prepare = pybullet_absorb_prepare
         for j in range(k):
             push()
             # absorb step j and, unless a drone is near a contact, prepare step j + 1
             more = j + 1 < k
-            u, n_near = absorb_prepare(bundle, more, ph.steps, step0 + j + 1, u, noise)
+            u, n_near = absorb_prepare(sim, more, step0 + j + 1, u, noise)
             if n_near != 0:
                 ph.after_absorb(n_near)
                 if more:
-                    u = pybullet_prepare_bundle(bundle, step0 + j + 1, u, noise)
+                    u = pybullet_prepare(sim, step0 + j + 1, u, noise)
 
     def _after_block(self) -> None:
         """Lock the firmware of newly crashed drones; collect firmware events."""

@@ -24,18 +24,19 @@ the floor, where it lies still. A non-finite state (never seen, guarded anyway) 
 to the last finite position, at rest, and reported as crashed with ``REASON_NUMERIC``, so
 one drone never spreads NaN to the others.
 
-Worlds: several independent worlds are stepped in one batch. Drones of world ``w`` are the
-contiguous block ``world_start[w]:world_start[w + 1]``; downwash and drone-drone contacts
-act only inside a world, obstacles and the arena are shared.
+Worlds: several independent worlds are stepped in one batch. The drones of world ``w`` are
+the contiguous block ``worlds[w].lo:worlds[w].hi``; downwash and drone-drone contacts act
+only inside a world; each world has its own obstacle boxes (``boxes[worlds[w].box_lo:
+worlds[w].box_hi]``, possibly the same range for all) and its own arena.
 
-State layout (float64 unless stated): ``pos (N,3)`` m, ``vel (N,3)`` m/s world,
-``quat (N,4)`` (x, y, z, w) body -> world, ``omega (N,3)`` rad/s body frame, ``rpm (N,4)``.
+State: the (N,) record arrays ``BODY``, ``CONTACT`` and ``WORK`` and the (W,) ``WORLD``
+records of :mod:`mapf_envs.sim.state` (fields and units declared there), configuration
+in the (1,) ``PHYSICS_CONFIG`` record.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -69,6 +70,7 @@ from mapf_envs.sim.params import (
     CrazyflieParams,
     EffectFlags,
 )
+from mapf_envs.sim.state import BODY, CONTACT, PHYSICS_CONFIG, WORK, WORLD, FieldView
 from planners.jitcache import njit
 
 REASON_NONE = 0
@@ -82,60 +84,6 @@ REASON_NAMES = ("", "floor", "obstacle", "drone", "arena", "numeric")
 CONTACT_FLOOR = 1
 CONTACT_OBSTACLE = 2
 CONTACT_DRONE = 4
-
-
-@dataclass
-class BodyState:
-    """Rigid-body state of N drones (arrays are modified in place by the kernels)."""
-
-    pos: np.ndarray
-    """(N, 3) m, centre of mass in the world frame."""
-    vel: np.ndarray
-    """(N, 3) m/s, world frame."""
-    quat: np.ndarray
-    """(N, 4) (x, y, z, w), body -> world."""
-    omega: np.ndarray
-    """(N, 3) rad/s, body-frame angular velocity (what a gyro measures)."""
-    rpm: np.ndarray
-    """(N, 4) rotor speeds, rpm."""
-
-    @classmethod
-    def at_rest(cls, pos: np.ndarray, yaw: np.ndarray | None = None) -> BodyState:
-        """Drones at ``pos`` (N, 3), level, at rest, motors stopped, heading ``yaw`` rad."""
-        pos = np.array(pos, dtype=float).reshape(-1, 3)
-        n = pos.shape[0]
-        yaw = np.zeros(n) if yaw is None else np.asarray(yaw, dtype=float)
-        quat = np.zeros((n, 4))
-        quat[:, 2] = np.sin(yaw / 2.0)
-        quat[:, 3] = np.cos(yaw / 2.0)
-        return cls(pos, np.zeros((n, 3)), quat, np.zeros((n, 3)), np.zeros((n, 4)))
-
-
-@dataclass
-class ContactState:
-    """Per-drone contact and crash records (modified in place by the kernels)."""
-
-    crashed: np.ndarray
-    """(N,) bool"""
-    reason: np.ndarray
-    """(N,) int8, ``REASON_*`` of the crash (0 while not crashed)."""
-    other: np.ndarray
-    """(N,) int64, the drone or obstacle index that was hit (-1 if none)."""
-    crash_step: np.ndarray
-    """(N,) int64, physics step of the crash (-1 if none)."""
-    contact: np.ndarray
-    """(N,) uint8 bitmask of the current contacts: ``CONTACT_FLOOR | _OBSTACLE | _DRONE``."""
-
-    @classmethod
-    def empty(cls, n: int) -> ContactState:
-        """Records for ``n`` drones with no crash and no contact."""
-        return cls(
-            np.zeros(n, dtype=np.bool_),
-            np.zeros(n, dtype=np.int8),
-            np.full(n, -1, dtype=np.int64),
-            np.full(n, -1, dtype=np.int64),
-            np.zeros(n, dtype=np.uint8),
-        )
 
 
 def world_offsets(world: np.ndarray | None, n: int) -> np.ndarray:
@@ -175,85 +123,150 @@ def check_arena(arena) -> np.ndarray:
     return box
 
 
+def world_records(
+    world_start: np.ndarray, obstacles=None, arena=None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(W,) :data:`~mapf_envs.sim.state.WORLD` records and the (M, 2, 3) boxes they index.
+
+    ``obstacles``: None, one (M, 2, 3) array of boxes (min corner, max corner; m) shared by
+    every world, or per world a box array: a sequence of W arrays (M_w, 2, 3) or one
+    (W, M, 2, 3) array. ``arena``: None (infinite), one ((xmin, ymin, zmin), (xmax, ymax,
+    zmax)) for every world, or (W, 2, 3) one per world. An obstacle's index (``other`` of
+    a crash) counts within its world's boxes."""
+    n_worlds = world_start.shape[0] - 1
+    worlds = np.zeros(n_worlds, dtype=WORLD)
+    worlds["lo"] = world_start[:-1]
+    worlds["hi"] = world_start[1:]
+    per_world = obstacles is not None and _is_per_world(obstacles)
+    if per_world:
+        if len(obstacles) != n_worlds:
+            raise ValueError(
+                f"obstacles per world must have {n_worlds} entries (one per world), "
+                f"got {len(obstacles)}"
+            )
+        parts = [check_boxes(b) for b in obstacles]
+        counts = np.array([len(b) for b in parts], dtype=np.int64)
+        worlds["box_hi"] = np.cumsum(counts)
+        worlds["box_lo"] = worlds["box_hi"] - counts
+        boxes = np.concatenate(parts) if parts else np.zeros((0, 2, 3))
+    else:
+        boxes = check_boxes(obstacles)
+        worlds["box_lo"] = 0
+        worlds["box_hi"] = len(boxes)
+    if arena is not None and np.ndim(arena) == 3:
+        arenas = np.asarray(arena, dtype=float)
+        if arenas.shape[0] != n_worlds:
+            raise ValueError(f"arena per world must have shape ({n_worlds}, 2, 3), "
+                             f"got {arenas.shape}")  # fmt: skip
+        for w in range(n_worlds):
+            worlds["arena"][w] = check_arena(arenas[w])
+    else:
+        worlds["arena"] = check_arena(arena)
+    return worlds, np.ascontiguousarray(boxes)
+
+
+def _is_per_world(obstacles) -> bool:
+    """Whether ``obstacles`` lists boxes per world (a sequence of (M_w, 2, 3) arrays)."""
+    if isinstance(obstacles, np.ndarray):
+        return obstacles.ndim == 4
+    try:
+        return np.asarray(obstacles, dtype=float).ndim == 4
+    except ValueError:  # ragged: a list of per-world arrays of different lengths
+        return True
+
+
+def physics_config(
+    dt: float, params: CrazyflieParams, effects: EffectFlags, motor_xy, torque_sign
+) -> np.ndarray:
+    """The (1,) :data:`~mapf_envs.sim.state.PHYSICS_CONFIG` record of the kernels."""
+    cfg = np.zeros(1, dtype=PHYSICS_CONFIG)
+    cfg["dt"] = dt
+    cfg["params"] = params.pack()
+    cfg["effects"] = effects.pack()
+    cfg["motor_xy"] = motor_xy
+    cfg["torque_sign"] = torque_sign
+    return cfg
+
+
 # ----------------------------------------------------------------------------------------
-# kernels
+# kernels over the records (``body``, ``contact``, ``work``: (N,) arrays of BODY, CONTACT,
+# WORK; ``world``: one WORLD record; ``pc``: the PHYSICS_CONFIG record)
 
 
-# Performance notes: every kernel has a ``*_range`` / ``*_world`` form that works on the
-# drones ``lo .. hi - 1`` (one world of a batch), so a batch of worlds can be stepped world
-# by world, in parallel (see ``mapf_envs.sim.fleet``). The per-drone code is scalar and
-# allocation free (rotation matrices as 9 scalars, the thrust ratios in caller scratch);
+# Performance notes: every kernel works on the drones ``lo .. hi - 1`` (one world of a
+# batch), so a batch of worlds can be stepped world by world, in parallel (see
+# ``mapf_envs.sim.step``). The per-drone code is scalar and allocation free (rotation
+# matrices as 9 scalars, a record field is a view without reference counting);
 # ``error_model="numpy"`` removes the ZeroDivision raise paths (every divisor is non-zero
-# or guarded), which lets numba drop per-call reference counting. The arithmetic is the
-# same, operation for operation, as before: results are bit-identical. No fastmath.
+# or guarded). The arithmetic is the same, operation for operation, as the column-array
+# version these kernels replaced: results are bit-identical. No fastmath.
 _FAST = dict(cache=True, error_model="numpy")
 
 
 @njit(**_FAST)
-def motor_update_range(rpm, rpm_cmd, crashed, dt, params, effects, lo, hi) -> None:
-    """:func:`motor_update` for drones ``lo .. hi - 1``."""
-    if effects[E_MOTOR_LAG]:
-        gain = 1.0 - math.exp(-dt / params[P_MOTOR_TAU])
+def motor_update_range(body, contact, pc, lo: int, hi: int) -> None:
+    """Advance the rotor speeds of drones ``lo .. hi - 1`` towards ``rpm_cmd`` (first-order
+    lag of ``motor_tau``, exact discretisation); crashed drones are commanded 0 rpm."""
+    params = pc.params
+    if pc.effects[E_MOTOR_LAG]:
+        gain = 1.0 - math.exp(-pc.dt / params[P_MOTOR_TAU])
     else:
         gain = 1.0
     for i in range(lo, hi):
+        b = body[i]
+        crashed = contact[i].crashed
         for m in range(4):
-            target = 0.0 if crashed[i] else rpm_cmd[i, m]
-            rpm[i, m] += (target - rpm[i, m]) * gain
-            if target == 0.0 and rpm[i, m] < 1e-3:
-                rpm[i, m] = 0.0  # stopped (lets the PyBullet backend skip the body)
+            target = 0.0 if crashed else b.rpm_cmd[m]
+            b.rpm[m] += (target - b.rpm[m]) * gain
+            if target == 0.0 and b.rpm[m] < 1e-3:
+                b.rpm[m] = 0.0  # stopped (lets the PyBullet backend skip the body)
 
 
 @njit(**_FAST)
-def motor_update(
-    rpm: np.ndarray, rpm_cmd: np.ndarray, crashed: np.ndarray, dt: float, params, effects
-) -> None:
-    """Advance rotor speeds (N, 4) towards ``rpm_cmd``; crashed drones are commanded 0."""
-    motor_update_range(rpm, rpm_cmd, crashed, dt, params, effects, 0, rpm.shape[0])
-
-
-@njit(**_FAST)
-def pwm_to_rpm_range(pwm: np.ndarray, rpm_cmd: np.ndarray, params, lo: int, hi: int) -> None:
-    """:func:`pwm_to_rpm` for drones ``lo .. hi - 1``."""
+def command_rotors(fw, body, params, lo: int, hi: int) -> None:
+    """Commanded rotor speeds (rpm) of drones ``lo .. hi - 1`` from the motor PWM (0..65535)
+    of their firmware records ``fw[i].pwm``: ``sqrt((pwm / 65535) Fmax / kf)``, or the
+    ``rpm_override`` of a drone in ``rpm_mode``."""
     for i in range(lo, hi):
+        b = body[i]
+        pwm = fw[i].pwm
         for m in range(4):
-            p = min(max(pwm[i, m], 0.0), 65535.0)
-            rpm_cmd[i, m] = math.sqrt(p / 65535.0 * params[P_MAX_FORCE] / params[P_KF])
+            p = min(max(pwm[m], 0.0), 65535.0)
+            b.rpm_cmd[m] = math.sqrt(p / 65535.0 * params[P_MAX_FORCE] / params[P_KF])
+        if b.rpm_mode:
+            for m in range(4):
+                b.rpm_cmd[m] = b.rpm_override[m]
 
 
 @njit(**_FAST)
-def pwm_to_rpm(pwm: np.ndarray, rpm_cmd: np.ndarray, params) -> None:
-    """Commanded rotor speed (rpm) from PWM (N, 4) in 0..65535: ``sqrt((pwm/65535) Fmax / kf)``."""
-    pwm_to_rpm_range(pwm, rpm_cmd, params, 0, pwm.shape[0])
-
-
-@njit(**_FAST)
-def compute_wrench_world(
-    pos, vel, quat, rpm, lo, hi, params, effects, motor_xy, torque_sign, force, torque,
-    thrust_ratio,
-) -> None:  # fmt: skip
-    """:func:`compute_wrench` for the drones ``lo .. hi - 1`` of one world (downwash among
-    them only); ``thrust_ratio`` (N,) is scratch."""
+def wrench_range(body, work, pc, lo: int, hi: int) -> None:
+    """World force (N, incl. gravity) and body torque (N m) of the drones ``lo .. hi - 1``
+    of one world into ``work`` (downwash among them only)."""
+    params = pc.params
+    effects = pc.effects
+    motor_xy = pc.motor_xy
+    torque_sign = pc.torque_sign
     weight = params[P_MASS] * params[P_GRAVITY]
     for i in range(lo, hi):
+        rpm = body[i].rpm
         s = 0.0
         for m in range(4):
-            s += rpm[i, m] * rpm[i, m]
-        thrust_ratio[i] = params[P_KF] * s / weight
+            s += rpm[m] * rpm[m]
+        work[i].thrust_ratio = params[P_KF] * s / weight
     for i in range(lo, hi):
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_rot(
-            quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
-        )
+        b = body[i]
+        q = b.quat
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_rot(q[0], q[1], q[2], q[3])
         thrust = 0.0
         tx = 0.0
         ty = 0.0
         tz = 0.0
         rpm_sum = 0.0
         for m in range(4):
-            w = rpm[i, m]
+            w = b.rpm[m]
             t = params[P_KF] * w * w
             if effects[E_GROUND_EFFECT] and r22 > 0.0:
-                h = pos[i, 2] + r20 * motor_xy[m, 0] + r21 * motor_xy[m, 1]
+                h = b.pos[2] + r20 * motor_xy[m, 0] + r21 * motor_xy[m, 1]
                 t += t * ground_effect_gain(h, params)
             thrust += t
             tx += motor_xy[m, 1] * t
@@ -263,23 +276,24 @@ def compute_wrench_world(
         fx = r02 * thrust
         fy = r12 * thrust
         fz = r22 * thrust - weight
-        if effects[E_DRAG]:  # inline drag_one (no allocation in the hot loop)
+        if effects[E_DRAG]:  # F = -R (C * (R^T v)) sum(2 pi w / 60), see aero.drag
             k = rpm_sum * (2.0 * math.pi / 60.0)
-            vx, vy, vz = vel[i, 0], vel[i, 1], vel[i, 2]
+            vx, vy, vz = b.vel[0], b.vel[1], b.vel[2]
             b0 = -params[P_DRAG_XY] * k * (r00 * vx + r10 * vy + r20 * vz)
             b1 = -params[P_DRAG_XY] * k * (r01 * vx + r11 * vy + r21 * vz)
             b2 = -params[P_DRAG_Z] * k * (r02 * vx + r12 * vy + r22 * vz)
             fx += r00 * b0 + r01 * b1 + r02 * b2
             fy += r10 * b0 + r11 * b1 + r12 * b2
             fz += r20 * b0 + r21 * b1 + r22 * b2
-        force[i, 0] = fx
-        force[i, 1] = fy
-        force[i, 2] = fz
-        torque[i, 0] = tx
-        torque[i, 1] = ty
-        torque[i, 2] = tz
+        wk = work[i]
+        wk.force[0] = fx
+        wk.force[1] = fy
+        wk.force[2] = fz
+        wk.torque[0] = tx
+        wk.torque[1] = ty
+        wk.torque[2] = tz
     if effects[E_DOWNWASH]:
-        downwash_world(pos, thrust_ratio, lo, hi, params, force)
+        downwash_world(body, work, lo, hi, params)
 
 
 DW_UNDERFLOW_U = 40.0
@@ -291,8 +305,9 @@ _DW_SAFE = 1e100
 
 
 @njit(**_FAST)
-def downwash_world(pos, thrust_ratio, lo, hi, params, force) -> None:
-    """Add the downwash of each drone of one world to ``force[i, 2]`` of the drones below.
+def downwash_world(body, work, lo: int, hi: int, params) -> None:
+    """Add the downwash of each drone of one world to ``work[i].force[2]`` of the drones
+    below (sources: ``work[j].thrust_ratio``).
 
     The same operations, in the same order, as summing :func:`downwash_one` over
     ``j = lo .. hi - 1``, with one shortcut that changes no bit: a pair whose horizontal
@@ -304,61 +319,66 @@ def downwash_world(pos, thrust_ratio, lo, hi, params, force) -> None:
     offset = params[P_DW_OFFSET]
     width_min = params[P_DW_WIDTH_MIN]
     for i in range(lo, hi):
-        xi = pos[i, 0]
-        yi = pos[i, 1]
-        zi = pos[i, 2]
-        fz = force[i, 2]
+        pi = body[i].pos
+        xi = pi[0]
+        yi = pi[1]
+        zi = pi[2]
+        fz = work[i].force[2]
         for j in range(lo, hi):
-            dz = pos[j, 2] - zi
-            if j == i or not (dz > 0.0) or not (thrust_ratio[j] > 0.0):
+            pj = body[j].pos
+            ratio = work[j].thrust_ratio
+            dz = pj[2] - zi
+            if j == i or not (dz > 0.0) or not (ratio > 0.0):
                 continue
-            dx = pos[j, 0] - xi
-            dy = pos[j, 1] - yi
+            dx = pj[0] - xi
+            dy = pj[1] - yi
             d2 = dx * dx + dy * dy
             reach = DW_UNDERFLOW_U * max(abs(slope * dz + offset), width_min)
-            if d2 > reach * reach and dz * _DW_SAFE > 1.0 and thrust_ratio[j] < _DW_SAFE:
+            if d2 > reach * reach and dz * _DW_SAFE > 1.0 and ratio < _DW_SAFE:
                 continue
-            fz += downwash_one(dz, math.sqrt(d2), thrust_ratio[j], params)
-        force[i, 2] = fz
+            fz += downwash_one(dz, math.sqrt(d2), ratio, params)
+        work[i].force[2] = fz
 
 
 @njit(**_FAST)
-def compute_wrench(
-    pos, vel, quat, rpm, world_start, params, effects, motor_xy, torque_sign, force, torque
-) -> None:
-    """Total world force (N, 3) N, incl. gravity, and body torque (N, 3) N m of every drone."""
-    thrust_ratio = np.empty(pos.shape[0])
-    for w in range(world_start.shape[0] - 1):
-        compute_wrench_world(
-            pos, vel, quat, rpm, world_start[w], world_start[w + 1], params, effects,
-            motor_xy, torque_sign, force, torque, thrust_ratio,
-        )  # fmt: skip
+def wrench(body, work, worlds, pc) -> None:
+    """:func:`wrench_range` of every world."""
+    for w in range(worlds.shape[0]):
+        wrench_range(body, work, pc, worlds[w].lo, worlds[w].hi)
 
 
 @njit(**_FAST)
-def integrate_range(pos, vel, quat, omega, force, torque, params, dt, lo, hi) -> None:
-    """:func:`integrate` for drones ``lo .. hi - 1``."""
+def integrate_range(body, work, pc, lo: int, hi: int) -> None:
+    """Semi-implicit Euler step of drones ``lo .. hi - 1`` (velocity first, then position;
+    Euler's equations for the rates, the exponential map for the orientation), from the
+    force and torque in ``work``."""
+    params = pc.params
+    dt = pc.dt
     inv_m = 1.0 / params[P_MASS]
     ixx = params[P_IXX]
     iyy = params[P_IYY]
     izz = params[P_IZZ]
     for i in range(lo, hi):
+        b = body[i]
+        force = work[i].force
+        torque = work[i].torque
         for a in range(3):
-            vel[i, a] += dt * force[i, a] * inv_m
-            pos[i, a] += dt * vel[i, a]
-        wx = omega[i, 0]
-        wy = omega[i, 1]
-        wz = omega[i, 2]
+            b.vel[a] += dt * force[a] * inv_m
+            b.pos[a] += dt * b.vel[a]
+        omega = b.omega
+        wx = omega[0]
+        wy = omega[1]
+        wz = omega[2]
         # Euler's equations with the gyroscopic term: I dw/dt = tau - w x (I w)
-        ax = (torque[i, 0] - (wy * izz * wz - wz * iyy * wy)) / ixx
-        ay = (torque[i, 1] - (wz * ixx * wx - wx * izz * wz)) / iyy
-        az = (torque[i, 2] - (wx * iyy * wy - wy * ixx * wx)) / izz
+        ax = (torque[0] - (wy * izz * wz - wz * iyy * wy)) / ixx
+        ay = (torque[1] - (wz * ixx * wx - wx * izz * wz)) / iyy
+        az = (torque[2] - (wx * iyy * wy - wy * ixx * wx)) / izz
         wx += dt * ax
         wy += dt * ay
         wz += dt * az
-        omega[i, 0] = wx
-        omega[i, 1] = wy
-        omega[i, 2] = wz
+        omega[0] = wx
+        omega[1] = wy
+        omega[2] = wz
         # q <- q (x) exp(w dt / 2), body-frame rates
         norm = math.sqrt(wx * wx + wy * wy + wz * wz)
         half = 0.5 * norm * dt
@@ -368,103 +388,110 @@ def integrate_range(pos, vel, quat, omega, force, torque, params, dt, lo, hi) ->
             ry = wy * s
             rz = wz * s
             rw = math.cos(half)
-            qx = quat[i, 0]
-            qy = quat[i, 1]
-            qz = quat[i, 2]
-            qw = quat[i, 3]
+            quat = b.quat
+            qx = quat[0]
+            qy = quat[1]
+            qz = quat[2]
+            qw = quat[3]
             nx = qw * rx + qx * rw + qy * rz - qz * ry
             ny = qw * ry - qx * rz + qy * rw + qz * rx
             nz = qw * rz + qx * ry - qy * rx + qz * rw
             nw = qw * rw - qx * rx - qy * ry - qz * rz
             inv = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz + nw * nw)
-            quat[i, 0] = nx * inv
-            quat[i, 1] = ny * inv
-            quat[i, 2] = nz * inv
-            quat[i, 3] = nw * inv
-
-
-@njit(**_FAST)
-def integrate(pos, vel, quat, omega, force, torque, params, dt) -> None:
-    """Semi-implicit Euler step of all drones (velocity first, then position)."""
-    integrate_range(pos, vel, quat, omega, force, torque, params, dt, 0, pos.shape[0])
+            quat[0] = nx * inv
+            quat[1] = ny * inv
+            quat[2] = nz * inv
+            quat[3] = nw * inv
 
 
 @njit(cache=True, inline="always")
-def _mark_crash(i, reason_code, other_id, step, crashed, reason, other, crash_step) -> None:
-    if not crashed[i]:
-        crashed[i] = True
-        reason[i] = reason_code
-        other[i] = other_id
-        crash_step[i] = step
+def mark_crash(c, reason_code: int, other_id: int, step: int) -> None:
+    """Record a crash in contact record ``c`` unless it is crashed already."""
+    if not c.crashed:
+        c.crashed = True
+        c.reason = reason_code
+        c.other = other_id
+        c.crash_step = step
 
 
 @njit(**_FAST)
-def level_quat(quat: np.ndarray, i: int) -> None:
-    """Remove roll and pitch of drone i's quaternion, keep its yaw."""
-    qx = quat[i, 0]
-    qy = quat[i, 1]
-    qz = quat[i, 2]
-    qw = quat[i, 3]
+def level_quat(quat) -> None:
+    """Remove roll and pitch of a (4,) quaternion (x, y, z, w) in place, keep its yaw."""
+    qx = quat[0]
+    qy = quat[1]
+    qz = quat[2]
+    qw = quat[3]
     yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-    quat[i, 0] = 0.0
-    quat[i, 1] = 0.0
-    quat[i, 2] = math.sin(0.5 * yaw)
-    quat[i, 3] = math.cos(0.5 * yaw)
+    quat[0] = 0.0
+    quat[1] = 0.0
+    quat[2] = math.sin(0.5 * yaw)
+    quat[3] = math.cos(0.5 * yaw)
 
 
 @njit(**_FAST)
-def resolve_contacts_world(
-    pos, vel, quat, omega, prev_pos, lo, hi, boxes, arena, params, dt, step,
-    crashed, reason, other, crash_step, contact,
-) -> None:  # fmt: skip
-    """:func:`resolve_contacts` for the drones ``lo .. hi - 1`` of one world."""
+def resolve_contacts_world(body, contact, work, world, boxes, pc, step: int) -> None:
+    """Detect and resolve the contacts of the drones of one ``world`` after integration
+    (module docstring); ``step`` is the physics step a crash is stamped with."""
+    params = pc.params
+    dt = pc.dt
+    lo = world.lo
+    hi = world.hi
+    arena = world.arena
     r = params[P_COLL_R]
     half_h = 0.5 * params[P_COLL_H]
     g = params[P_GRAVITY]
     for i in range(lo, hi):
-        contact[i] = 0
+        b = body[i]
+        c = contact[i]
+        pos = b.pos
+        vel = b.vel
+        quat = b.quat
+        omega = b.omega
+        c.contact = 0
         # numeric guard: one drone's NaN must not reach the others
         finite = True
         for a in range(3):
-            if not (math.isfinite(pos[i, a]) and math.isfinite(vel[i, a])):
+            if not (math.isfinite(pos[a]) and math.isfinite(vel[a])):
                 finite = False
-            if not math.isfinite(omega[i, a]):
+            if not math.isfinite(omega[a]):
                 finite = False
         for a in range(4):
-            if not math.isfinite(quat[i, a]):
+            if not math.isfinite(quat[a]):
                 finite = False
         if not finite:
-            _mark_crash(i, REASON_NUMERIC, -1, step, crashed, reason, other, crash_step)
+            mark_crash(c, REASON_NUMERIC, -1, step)
+            prev = work[i].prev_pos
             for a in range(3):
-                pos[i, a] = prev_pos[i, a]
-                vel[i, a] = 0.0
-                omega[i, a] = 0.0
-            quat[i, 0] = 0.0
-            quat[i, 1] = 0.0
-            quat[i, 2] = 0.0
-            quat[i, 3] = 1.0
+                pos[a] = prev[a]
+                vel[a] = 0.0
+                omega[a] = 0.0
+            quat[0] = 0.0
+            quat[1] = 0.0
+            quat[2] = 0.0
+            quat[3] = 1.0
         # arena
         for a in range(3):
-            if pos[i, a] < arena[0, a] or pos[i, a] > arena[1, a]:
-                _mark_crash(i, REASON_ARENA, -1, step, crashed, reason, other, crash_step)
+            if pos[a] < arena[0, a] or pos[a] > arena[1, a]:
+                mark_crash(c, REASON_ARENA, -1, step)
         # obstacles: upright cylinder against an axis-aligned box
-        for b in range(boxes.shape[0]):
-            if pos[i, 2] + half_h <= boxes[b, 0, 2] or pos[i, 2] - half_h >= boxes[b, 1, 2]:
+        for bx in range(world.box_lo, world.box_hi):
+            box = boxes[bx]
+            if pos[2] + half_h <= box[0, 2] or pos[2] - half_h >= box[1, 2]:
                 continue
-            dx = max(boxes[b, 0, 0] - pos[i, 0], 0.0, pos[i, 0] - boxes[b, 1, 0])
-            dy = max(boxes[b, 0, 1] - pos[i, 1], 0.0, pos[i, 1] - boxes[b, 1, 1])
+            dx = max(box[0, 0] - pos[0], 0.0, pos[0] - box[1, 0])
+            dy = max(box[0, 1] - pos[1], 0.0, pos[1] - box[1, 1])
             if dx * dx + dy * dy >= r * r:
                 continue
-            contact[i] |= CONTACT_OBSTACLE
-            _mark_crash(i, REASON_OBSTACLE, b, step, crashed, reason, other, crash_step)
+            c.contact |= CONTACT_OBSTACLE
+            mark_crash(c, REASON_OBSTACLE, bx - world.box_lo, step)
             # push out along the axis of least penetration, remove velocity into the box
             best = np.inf
             axis = 0
             sign = 1.0
             for a in range(3):
                 ext = r if a < 2 else half_h
-                lo_pen = pos[i, a] + ext - boxes[b, 0, a]
-                hi_pen = boxes[b, 1, a] - (pos[i, a] - ext)
+                lo_pen = pos[a] + ext - box[0, a]
+                hi_pen = box[1, a] - (pos[a] - ext)
                 if lo_pen < best:
                     best = lo_pen
                     axis = a
@@ -473,64 +500,67 @@ def resolve_contacts_world(
                     best = hi_pen
                     axis = a
                     sign = 1.0
-            pos[i, axis] += sign * best
-            if vel[i, axis] * sign < 0.0:
-                vel[i, axis] = 0.0
+            pos[axis] += sign * best
+            if vel[axis] * sign < 0.0:
+                vel[axis] = 0.0
             if axis == 2 and sign > 0.0:  # lying on top of the box
-                vel[i, 0] = 0.0
-                vel[i, 1] = 0.0
+                vel[0] = 0.0
+                vel[1] = 0.0
                 for a in range(3):
-                    omega[i, a] = 0.0
-        # floor: lowest point of the tilted cylinder (rot[2, 2] of quat_to_matrix)
-        qx = quat[i, 0]
-        qy = quat[i, 1]
+                    omega[a] = 0.0
+        # floor: lowest point of the tilted cylinder (cos_t: r22 of quat_rot)
+        qx = quat[0]
+        qy = quat[1]
         cos_t = min(max(1.0 - 2.0 * (qx * qx + qy * qy), -1.0), 1.0)
         sin_t = math.sqrt(max(0.0, 1.0 - cos_t * cos_t))
-        low = pos[i, 2] - (half_h * abs(cos_t) + r * sin_t)
+        low = pos[2] - (half_h * abs(cos_t) + r * sin_t)
         if low < 0.0:
-            contact[i] |= CONTACT_FLOOR
-            vz = vel[i, 2]
+            c.contact |= CONTACT_FLOOR
+            vz = vel[2]
             if vz < -params[P_CRASH_SPEED] or math.acos(cos_t) > params[P_CRASH_TILT]:
-                _mark_crash(i, REASON_FLOOR, -1, step, crashed, reason, other, crash_step)
-            pos[i, 2] -= low
+                mark_crash(c, REASON_FLOOR, -1, step)
+            pos[2] -= low
             dv_normal = 0.0
             if vz < 0.0:
                 dv_normal = -vz
-                vel[i, 2] = 0.0
+                vel[2] = 0.0
             # Coulomb friction: the normal impulse per mass is the removed speed + g dt
-            vxy = math.sqrt(vel[i, 0] ** 2 + vel[i, 1] ** 2)
+            vxy = math.sqrt(vel[0] ** 2 + vel[1] ** 2)
             dv = params[P_FRICTION] * (dv_normal + g * dt)
             if vxy <= dv:
-                vel[i, 0] = 0.0
-                vel[i, 1] = 0.0
+                vel[0] = 0.0
+                vel[1] = 0.0
             else:
-                vel[i, 0] *= 1.0 - dv / vxy
-                vel[i, 1] *= 1.0 - dv / vxy
-            if crashed[i]:
+                vel[0] *= 1.0 - dv / vxy
+                vel[1] *= 1.0 - dv / vxy
+            if c.crashed:
                 for a in range(3):
-                    omega[i, a] = 0.0
+                    omega[a] = 0.0
             else:
-                level_quat(quat, i)
-                pos[i, 2] = max(pos[i, 2], half_h)
-                omega[i, 0] = 0.0
-                omega[i, 1] = 0.0
+                level_quat(quat)
+                pos[2] = max(pos[2], half_h)
+                omega[0] = 0.0
+                omega[1] = 0.0
     # drone-drone: two upright cylinders of one world
     for i in range(lo, hi):
+        pi = body[i].pos
+        vi_ = body[i].vel
         for j in range(i + 1, hi):
-            dz = pos[j, 2] - pos[i, 2]
+            pj = body[j].pos
+            dz = pj[2] - pi[2]
             pen_z = 2.0 * half_h - abs(dz)
             if pen_z <= 0.0:
                 continue
-            dx = pos[j, 0] - pos[i, 0]
-            dy = pos[j, 1] - pos[i, 1]
+            dx = pj[0] - pi[0]
+            dy = pj[1] - pi[1]
             dxy = math.sqrt(dx * dx + dy * dy)
             pen_xy = 2.0 * r - dxy
             if pen_xy <= 0.0:
                 continue
-            contact[i] |= CONTACT_DRONE
-            contact[j] |= CONTACT_DRONE
-            _mark_crash(i, REASON_DRONE, j, step, crashed, reason, other, crash_step)
-            _mark_crash(j, REASON_DRONE, i, step, crashed, reason, other, crash_step)
+            contact[i].contact |= CONTACT_DRONE
+            contact[j].contact |= CONTACT_DRONE
+            mark_crash(contact[i], REASON_DRONE, j, step)
+            mark_crash(contact[j], REASON_DRONE, i, step)
             nx = 0.0
             ny = 0.0
             nz = 0.0
@@ -541,95 +571,48 @@ def resolve_contacts_world(
             else:
                 nz = 1.0 if dz >= 0.0 else -1.0
                 pen = pen_z
-            pos[i, 0] -= 0.5 * pen * nx
-            pos[i, 1] -= 0.5 * pen * ny
-            pos[i, 2] -= 0.5 * pen * nz
-            pos[j, 0] += 0.5 * pen * nx
-            pos[j, 1] += 0.5 * pen * ny
-            pos[j, 2] += 0.5 * pen * nz
+            pi[0] -= 0.5 * pen * nx
+            pi[1] -= 0.5 * pen * ny
+            pi[2] -= 0.5 * pen * nz
+            pj[0] += 0.5 * pen * nx
+            pj[1] += 0.5 * pen * ny
+            pj[2] += 0.5 * pen * nz
             # inelastic: both take the mean normal velocity if approaching
-            vi = vel[i, 0] * nx + vel[i, 1] * ny + vel[i, 2] * nz
-            vj = vel[j, 0] * nx + vel[j, 1] * ny + vel[j, 2] * nz
+            vj_ = body[j].vel
+            vi = vi_[0] * nx + vi_[1] * ny + vi_[2] * nz
+            vj = vj_[0] * nx + vj_[1] * ny + vj_[2] * nz
             if vj - vi < 0.0:
                 mean = 0.5 * (vi + vj)
-                vel[i, 0] += (mean - vi) * nx
-                vel[i, 1] += (mean - vi) * ny
-                vel[i, 2] += (mean - vi) * nz
-                vel[j, 0] += (mean - vj) * nx
-                vel[j, 1] += (mean - vj) * ny
-                vel[j, 2] += (mean - vj) * nz
+                vi_[0] += (mean - vi) * nx
+                vi_[1] += (mean - vi) * ny
+                vi_[2] += (mean - vi) * nz
+                vj_[0] += (mean - vj) * nx
+                vj_[1] += (mean - vj) * ny
+                vj_[2] += (mean - vj) * nz
 
 
 @njit(**_FAST)
-def resolve_contacts(
-    pos, vel, quat, omega, prev_pos, world_start, boxes, arena, params, dt, step,
-    crashed, reason, other, crash_step, contact,
-) -> None:  # fmt: skip
-    """Detect and resolve contacts of all drones after integration (see module docstring)."""
-    for w in range(world_start.shape[0] - 1):
-        resolve_contacts_world(
-            pos, vel, quat, omega, prev_pos, world_start[w], world_start[w + 1], boxes, arena,
-            params, dt, step, crashed, reason, other, crash_step, contact,
-        )  # fmt: skip
-
-
-@njit(**_FAST)
-def physics_step_world(
-    pos, vel, quat, omega, rpm, rpm_cmd, lo, hi, boxes, arena, params, effects,
-    motor_xy, torque_sign, dt, step, crashed, reason, other, crash_step, contact,
-    force, torque, prev_pos, thrust_ratio,
-) -> None:  # fmt: skip
-    """One physics step of the drones ``lo .. hi - 1`` of one world; the last four arrays
-    (N, 3), (N, 3), (N, 3), (N,) are scratch."""
-    motor_update_range(rpm, rpm_cmd, crashed, dt, params, effects, lo, hi)
-    compute_wrench_world(
-        pos, vel, quat, rpm, lo, hi, params, effects, motor_xy, torque_sign, force, torque,
-        thrust_ratio,
-    )  # fmt: skip
+def physics_step_world(body, contact, work, world, boxes, pc, step: int) -> None:
+    """One physics step of the drones of one ``world``: motors, wrench, integration,
+    contacts (crashes stamped with ``step``)."""
+    lo = world.lo
+    hi = world.hi
+    motor_update_range(body, contact, pc, lo, hi)
+    wrench_range(body, work, pc, lo, hi)
     for i in range(lo, hi):
         for a in range(3):
-            prev_pos[i, a] = pos[i, a]
-    integrate_range(pos, vel, quat, omega, force, torque, params, dt, lo, hi)
-    resolve_contacts_world(
-        pos, vel, quat, omega, prev_pos, lo, hi, boxes, arena, params, dt, step,
-        crashed, reason, other, crash_step, contact,
-    )  # fmt: skip
+            work[i].prev_pos[a] = body[i].pos[a]
+    integrate_range(body, work, pc, lo, hi)
+    resolve_contacts_world(body, contact, work, world, boxes, pc, step)
 
 
 @njit(**_FAST)
-def physics_step(
-    pos, vel, quat, omega, rpm, rpm_cmd, world_start, boxes, arena, params, effects,
-    motor_xy, torque_sign, dt, step, crashed, reason, other, crash_step, contact,
-    force, torque, prev_pos,
-) -> None:  # fmt: skip
-    """One physics step of all drones: motors, wrench, integration, contacts."""
-    thrust_ratio = np.empty(pos.shape[0])
-    for w in range(world_start.shape[0] - 1):
-        physics_step_world(
-            pos, vel, quat, omega, rpm, rpm_cmd, world_start[w], world_start[w + 1], boxes,
-            arena, params, effects, motor_xy, torque_sign, dt, step, crashed, reason, other,
-            crash_step, contact, force, torque, prev_pos, thrust_ratio,
-        )  # fmt: skip
-
-
-@njit(**_FAST)
-def run_rpm(
-    k, step0, pos, vel, quat, omega, rpm, rpm_cmd, world_start, boxes, arena, params, effects,
-    motor_xy, torque_sign, dt, crashed, reason, other, crash_step, contact,
-) -> None:  # fmt: skip
-    """``k`` physics steps with constant commanded rotor speeds ``rpm_cmd`` (N, 4)."""
-    n = pos.shape[0]
-    force = np.zeros((n, 3))
-    torque = np.zeros((n, 3))
-    prev_pos = np.empty((n, 3))
-    thrust_ratio = np.empty(n)
-    for w in range(world_start.shape[0] - 1):
+def run_rpm(k: int, step0: int, body, contact, work, worlds, boxes, pc) -> None:
+    """``k`` physics steps of every world with constant commanded rotor speeds
+    (``body.rpm_cmd``), the first stamped ``step0``."""
+    for w in range(worlds.shape[0]):
         for s in range(k):
-            physics_step_world(
-                pos, vel, quat, omega, rpm, rpm_cmd, world_start[w], world_start[w + 1],
-                boxes, arena, params, effects, motor_xy, torque_sign, dt, step0 + s, crashed,
-                reason, other, crash_step, contact, force, torque, prev_pos, thrust_ratio,
-            )  # fmt: skip
+            physics_step_world(body, contact, work, worlds[w], boxes, pc, step0 + s)
 
 
 # ----------------------------------------------------------------------------------------
@@ -637,11 +620,13 @@ def run_rpm(
 
 
 class RigidBodies:
-    """What both physics backends share: the drones' state and contact records, the
-    vehicle and effect parameters, obstacles, arena, motor layout and the rpm command.
+    """What both physics backends share: the drones' BODY, CONTACT and WORK records, the
+    WORLD records with their obstacles and arenas, and the PHYSICS_CONFIG record.
 
-    ``world`` (N,) sorted world ids groups drones into independent worlds (numpy backend
-    only; None: one world)."""
+    ``state`` and ``contacts`` give attribute access to the records' fields (views:
+    ``state.pos`` is (N, 3), ``contacts.crashed`` (N,)). ``world`` (N,) sorted world ids
+    groups drones into independent worlds (numpy backend only; None: one world);
+    ``obstacles`` and ``arena`` as :func:`world_records`."""
 
     def __init__(
         self,
@@ -661,14 +646,24 @@ class RigidBodies:
         self.p = self.params.pack()
         self.e = self.effects.pack()
         self.dt = 1.0 / float(rate_hz)
-        self.state = BodyState.at_rest(starts, yaw)
-        n = self.state.pos.shape[0]
+        pos = np.array(starts, dtype=float).reshape(-1, 3)
+        n = pos.shape[0]
         self.n = n
-        self.state.pos[:, 2] = np.maximum(self.state.pos[:, 2], 0.5 * self.params.collision_height)
-        self.contacts = ContactState.empty(n)
+        self.body = np.zeros(n, dtype=BODY)
+        self.body["pos"] = pos
+        yaw = np.zeros(n) if yaw is None else np.asarray(yaw, dtype=float)
+        self.body["quat"][:, 2] = np.sin(yaw / 2.0)
+        self.body["quat"][:, 3] = np.cos(yaw / 2.0)
+        self.body["pos"][:, 2] = np.maximum(pos[:, 2], 0.5 * self.params.collision_height)
+        self.contact = np.zeros(n, dtype=CONTACT)
+        self.contact["other"] = -1
+        self.contact["crash_step"] = -1
+        self.work = np.zeros(n, dtype=WORK)
+        self.new_pose = np.zeros((n, 7))
+        self.state = FieldView(self.body)
+        self.contacts = FieldView(self.contact)
         self.world_start = world_offsets(world, n)
-        self.boxes = check_boxes(obstacles)
-        self.arena = check_arena(arena)
+        self.worlds, self.boxes = world_records(self.world_start, obstacles, arena)
         self.motor_xy = np.array(
             DEFAULT_MOTOR_POSITIONS if motor_positions is None else motor_positions, dtype=float
         )
@@ -676,7 +671,9 @@ class RigidBodies:
             DEFAULT_MOTOR_TORQUE_SIGN if motor_torque_sign is None else motor_torque_sign,
             dtype=float,
         )
-        self.rpm_cmd = np.zeros((n, 4))
+        self.config = physics_config(
+            self.dt, self.params, self.effects, self.motor_xy, self.torque_sign
+        )
         self.steps = 0
 
     @property
@@ -684,9 +681,20 @@ class RigidBodies:
         """Simulated seconds."""
         return self.steps * self.dt
 
+    @property
+    def rpm_cmd(self) -> np.ndarray:
+        """(N, 4) commanded rotor speeds, rpm (a view)."""
+        return self.body["rpm_cmd"]
+
     def set_rpm(self, rpm: np.ndarray) -> None:
         """Command rotor speeds (N, 4) rpm, held until the next call."""
-        self.rpm_cmd[:] = np.broadcast_to(np.asarray(rpm, dtype=float), (self.n, 4))
+        self.body["rpm_cmd"] = np.broadcast_to(np.asarray(rpm, dtype=float), (self.n, 4))
+
+    def wrench(self) -> tuple[np.ndarray, np.ndarray]:
+        """World force (N, 3) N incl. gravity and body torque (N, 3) N m of the current
+        state and rotor speeds (copies)."""
+        wrench(self.body, self.work, self.worlds, self.config[0])
+        return self.work["force"].copy(), self.work["torque"].copy()
 
 
 class NumpyPhysics(RigidBodies):
@@ -699,10 +707,6 @@ class NumpyPhysics(RigidBodies):
 
     def step(self, k: int = 1) -> None:
         """Advance ``k`` physics steps."""
-        s, c = self.state, self.contacts
-        run_rpm(
-            int(k), self.steps, s.pos, s.vel, s.quat, s.omega, s.rpm, self.rpm_cmd,
-            self.world_start, self.boxes, self.arena, self.p, self.e, self.motor_xy,
-            self.torque_sign, self.dt, c.crashed, c.reason, c.other, c.crash_step, c.contact,
-        )  # fmt: skip
+        run_rpm(int(k), self.steps, self.body, self.contact, self.work, self.worlds,
+                self.boxes, self.config[0])  # fmt: skip
         self.steps += int(k)

@@ -36,7 +36,7 @@ import math
 import numpy as np
 import pybullet as pb
 
-from mapf_envs.sim.aero import quat_to_matrix
+from mapf_envs.sim.aero import quat_rot
 from mapf_envs.sim.params import (
     P_COLL_H,
     P_COLL_R,
@@ -57,8 +57,8 @@ from mapf_envs.sim.physics_numpy import (
     REASON_NUMERIC,
     REASON_OBSTACLE,
     RigidBodies,
-    compute_wrench,
-    motor_update,
+    motor_update_range,
+    wrench_range,
 )
 from planners.jitcache import njit
 
@@ -67,69 +67,91 @@ CONTACT_MARGIN = 0.02
 
 
 @njit(cache=True)
-def world_wrench(quat, rpm, force, torque, params, out_force, out_torque, active) -> int:
-    """PyBullet inputs: body-frame force without gravity (N, 3), world torque (N, 3).
+def world_wrench(body, work, pc, lo: int, hi: int) -> int:
+    """PyBullet inputs of drones ``lo .. hi - 1`` into ``work``: ``pb_force`` the
+    body-frame force without gravity, ``pb_torque`` the world torque (from ``force``, which
+    includes gravity, and the body-frame ``torque`` of :func:`wrench_range`).
 
     The force goes in the body (link) frame at the centre of mass: with ``WORLD_FRAME``
     PyBullet reads the point of application as a world position, not the body origin.
-
-    ``force`` includes gravity and ``torque`` is in the body frame (from
-    :func:`compute_wrench`). ``active[i]`` is False (and no call is needed) when drone i's
-    rotors are stopped. Returns the number of active drones.
+    ``active`` is False (and no call is needed) when the drone's rotors are stopped.
+    Returns the number of active drones.
     """
-    rot = np.empty((3, 3))
+    params = pc.params
     weight = params[P_MASS] * params[P_GRAVITY]
     count = 0
-    for i in range(quat.shape[0]):
-        spinning = rpm[i, 0] + rpm[i, 1] + rpm[i, 2] + rpm[i, 3] > 0.0
-        active[i] = spinning
+    for i in range(lo, hi):
+        b = body[i]
+        wk = work[i]
+        rpm = b.rpm
+        spinning = rpm[0] + rpm[1] + rpm[2] + rpm[3] > 0.0
+        wk.active = spinning
         if not spinning:
             continue
         count += 1
-        quat_to_matrix(quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3], rot)
-        fx = force[i, 0]
-        fy = force[i, 1]
-        fz = force[i, 2] + weight
-        for a in range(3):
-            out_force[i, a] = rot[0, a] * fx + rot[1, a] * fy + rot[2, a] * fz
-        for a in range(3):
-            out_torque[i, a] = (
-                rot[a, 0] * torque[i, 0] + rot[a, 1] * torque[i, 1] + rot[a, 2] * torque[i, 2]
-            )
+        q = b.quat
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_rot(q[0], q[1], q[2], q[3])
+        fx = wk.force[0]
+        fy = wk.force[1]
+        fz = wk.force[2] + weight
+        wk.pb_force[0] = r00 * fx + r10 * fy + r20 * fz
+        wk.pb_force[1] = r01 * fx + r11 * fy + r21 * fz
+        wk.pb_force[2] = r02 * fx + r12 * fy + r22 * fz
+        tx = wk.torque[0]
+        ty = wk.torque[1]
+        tz = wk.torque[2]
+        wk.pb_torque[0] = r00 * tx + r01 * ty + r02 * tz
+        wk.pb_torque[1] = r10 * tx + r11 * ty + r12 * tz
+        wk.pb_torque[2] = r20 * tx + r21 * ty + r22 * tz
     return count
 
 
 @njit(cache=True)
-def absorb_poses(
-    new_pose, pos, vel, quat, omega, prev_vel, dt, boxes, arena, params, step,
-    crashed, reason, other, crash_step, contact, near,
-) -> int:  # fmt: skip
+def pybullet_inputs(body, contact, work, pc, lo: int, hi: int) -> None:
+    """Motor model, wrench and PyBullet inputs of drones ``lo .. hi - 1`` (one world)."""
+    motor_update_range(body, contact, pc, lo, hi)
+    wrench_range(body, work, pc, lo, hi)
+    world_wrench(body, work, pc, lo, hi)
+
+
+@njit(cache=True)
+def absorb_poses(new_pose, body, contact, work, world, boxes, pc, step: int) -> int:
     """Take the poses PyBullet computed; derive velocities; flag drones near contacts.
 
     Velocities: ``(x_new - x) / dt``; body rates from ``q_new q^-1 = exp(dt w_world)``.
-    ``prev_vel`` keeps the velocity before the step (impact speed for floor contacts).
-    Sets ``near[i]`` for drones within ``CONTACT_MARGIN`` of the floor, a box or another
+    ``work.prev_vel`` keeps the velocity before the step (impact speed for floor contacts).
+    Sets ``work.near`` for drones within ``CONTACT_MARGIN`` of the floor, a box or another
     drone and returns their count (-1, and nothing changed, if a pose is not finite).
-    ``new_pose`` (N, 7): position and quaternion (x, y, z, w). Marks arena exits as crashes.
+    ``new_pose`` (N, 7): position and quaternion (x, y, z, w). Marks arena exits as
+    crashes (stamped ``step``).
     """
-    n = pos.shape[0]
-    for i in range(n):
+    lo = world.lo
+    hi = world.hi
+    arena = world.arena
+    for i in range(lo, hi):
         for a in range(7):
             if not math.isfinite(new_pose[i, a]):
                 return -1
+    params = pc.params
+    dt = pc.dt
     r = params[P_COLL_R]
     half_h = 0.5 * params[P_COLL_H]
-    rot = np.empty((3, 3))
     count = 0
-    for i in range(n):
-        contact[i] = 0
+    for i in range(lo, hi):
+        b = body[i]
+        c = contact[i]
+        wk = work[i]
+        pos = b.pos
+        vel = b.vel
+        quat = b.quat
+        c.contact = 0
         for a in range(3):
-            prev_vel[i, a] = vel[i, a]
-            vel[i, a] = (new_pose[i, a] - pos[i, a]) / dt
-            pos[i, a] = new_pose[i, a]
+            wk.prev_vel[a] = vel[a]
+            vel[a] = (new_pose[i, a] - pos[a]) / dt
+            pos[a] = new_pose[i, a]
         # relative rotation d = q_new * conj(q): world-frame rotation over the step
         ax, ay, az, aw = new_pose[i, 3], new_pose[i, 4], new_pose[i, 5], new_pose[i, 6]
-        bx, by, bz, bw = -quat[i, 0], -quat[i, 1], -quat[i, 2], quat[i, 3]
+        bx, by, bz, bw = -quat[0], -quat[1], -quat[2], quat[3]
         dx = aw * bx + ax * bw + ay * bz - az * by
         dy = aw * by - ax * bz + ay * bw + az * bx
         dz = aw * bz + ax * by - ay * bx + az * bw
@@ -141,45 +163,50 @@ def absorb_poses(
         k = angle / (s * dt) if s > 1e-15 else 2.0 / dt
         wx, wy, wz = dx * k, dy * k, dz * k
         for a in range(4):
-            quat[i, a] = new_pose[i, 3 + a]
-        quat_to_matrix(quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3], rot)
+            quat[a] = new_pose[i, 3 + a]
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_rot(quat[0], quat[1], quat[2],
+                                                               quat[3])  # fmt: skip
+        b.omega[0] = r00 * wx + r10 * wy + r20 * wz
+        b.omega[1] = r01 * wx + r11 * wy + r21 * wz
+        b.omega[2] = r02 * wx + r12 * wy + r22 * wz
         for a in range(3):
-            omega[i, a] = rot[0, a] * wx + rot[1, a] * wy + rot[2, a] * wz
-        for a in range(3):
-            if pos[i, a] < arena[0, a] or pos[i, a] > arena[1, a]:
-                if not crashed[i]:
-                    crashed[i] = True
-                    reason[i] = REASON_ARENA
-                    crash_step[i] = step
+            if pos[a] < arena[0, a] or pos[a] > arena[1, a]:
+                if not c.crashed:
+                    c.crashed = True
+                    c.reason = REASON_ARENA
+                    c.crash_step = step
         # analytic proximity (conservative): floor, boxes, other drones
-        cos_t = min(max(rot[2, 2], -1.0), 1.0)
+        cos_t = min(max(r22, -1.0), 1.0)
         sin_t = math.sqrt(max(0.0, 1.0 - cos_t * cos_t))
-        is_near = pos[i, 2] - (half_h * abs(cos_t) + r * sin_t) < CONTACT_MARGIN
-        for b in range(boxes.shape[0]):
+        is_near = pos[2] - (half_h * abs(cos_t) + r * sin_t) < CONTACT_MARGIN
+        for bx_ in range(world.box_lo, world.box_hi):
             if is_near:
                 break
+            box = boxes[bx_]
             ex = r + CONTACT_MARGIN
             if (
-                pos[i, 0] > boxes[b, 0, 0] - ex
-                and pos[i, 0] < boxes[b, 1, 0] + ex
-                and pos[i, 1] > boxes[b, 0, 1] - ex
-                and pos[i, 1] < boxes[b, 1, 1] + ex
-                and pos[i, 2] > boxes[b, 0, 2] - r - CONTACT_MARGIN
-                and pos[i, 2] < boxes[b, 1, 2] + r + CONTACT_MARGIN
+                pos[0] > box[0, 0] - ex
+                and pos[0] < box[1, 0] + ex
+                and pos[1] > box[0, 1] - ex
+                and pos[1] < box[1, 1] + ex
+                and pos[2] > box[0, 2] - r - CONTACT_MARGIN
+                and pos[2] < box[1, 2] + r + CONTACT_MARGIN
             ):
                 is_near = True
-        near[i] = is_near
-    for i in range(n):
-        for j in range(i + 1, n):
-            ddx = pos[j, 0] - pos[i, 0]
-            ddy = pos[j, 1] - pos[i, 1]
-            ddz = pos[j, 2] - pos[i, 2]
+        wk.near = is_near
+    for i in range(lo, hi):
+        pi = body[i].pos
+        for j in range(i + 1, hi):
+            pj = body[j].pos
+            ddx = pj[0] - pi[0]
+            ddy = pj[1] - pi[1]
+            ddz = pj[2] - pi[2]
             lim = 2.0 * r + CONTACT_MARGIN
             if ddx * ddx + ddy * ddy + ddz * ddz < lim * lim:
-                near[i] = True
-                near[j] = True
-    for i in range(n):
-        if near[i]:
+                work[i].near = True
+                work[j].near = True
+    for i in range(lo, hi):
+        if work[i].near:
             count += 1
     return count
 
@@ -203,17 +230,6 @@ class PyBulletPhysics(RigidBodies):
             starts, rate_hz, params, effects, obstacles, arena, None, motor_positions,
             motor_torque_sign, yaw,
         )  # fmt: skip
-        n = self.n
-        # scratch
-        self.force = np.zeros((n, 3))
-        self.torque = np.zeros((n, 3))
-        self.thrust_ratio = np.zeros(n)
-        self.pb_force = np.zeros((n, 3))
-        self.pb_torque = np.zeros((n, 3))
-        self.active = np.zeros(n, dtype=np.bool_)
-        self.near = np.zeros(n, dtype=np.bool_)
-        self.prev_vel = np.zeros((n, 3))
-        self.new_pose = np.zeros((n, 7))
         self._new_pose_flat = self.new_pose.reshape(-1)  # a view
         self._build()
 
@@ -270,16 +286,7 @@ class PyBulletPhysics(RigidBodies):
 
     def prepare(self) -> None:
         """Motor model and wrench of the current state into the PyBullet inputs (numba)."""
-        s = self.state
-        motor_update(s.rpm, self.rpm_cmd, self.contacts.crashed, self.dt, self.p, self.e)
-        compute_wrench(
-            s.pos, s.vel, s.quat, s.rpm, self.world_start, self.p, self.e, self.motor_xy,
-            self.torque_sign, self.force, self.torque,
-        )  # fmt: skip
-        world_wrench(
-            s.quat, s.rpm, self.force, self.torque, self.p, self.pb_force, self.pb_torque,
-            self.active,
-        )  # fmt: skip
+        pybullet_inputs(self.body, self.contact, self.work, self.config[0], 0, self.n)
 
     def push(self) -> None:
         """Apply the prepared wrenches, step PyBullet once and read the poses (``new_pose``).
@@ -294,9 +301,11 @@ class PyBulletPhysics(RigidBodies):
         link_frame = pb.LINK_FRAME
         world_frame = pb.WORLD_FRAME
         origin = (0.0, 0.0, 0.0)
+        work = self.work
         for body, on, f, t in zip(
-            self.ids, self.active.tolist(), self.pb_force.tolist(), self.pb_torque.tolist()
-        ):
+            self.ids, work["active"].tolist(), work["pb_force"].tolist(),
+            work["pb_torque"].tolist(),
+        ):  # fmt: skip
             if on:
                 apply_force(body, -1, f, origin, link_frame, cid)
                 apply_torque(body, -1, t, world_frame, cid)
@@ -312,12 +321,8 @@ class PyBulletPhysics(RigidBodies):
 
     def absorb(self) -> None:
         """Take the poses read by :meth:`push` into the state; handle contacts (numba)."""
-        s, c = self.state, self.contacts
-        n_near = absorb_poses(
-            self.new_pose, s.pos, s.vel, s.quat, s.omega, self.prev_vel, self.dt,
-            self.boxes, self.arena, self.p, self.steps, c.crashed, c.reason, c.other,
-            c.crash_step, c.contact, self.near,
-        )  # fmt: skip
+        n_near = absorb_poses(self.new_pose, self.body, self.contact, self.work, self.worlds[0],
+                              self.boxes, self.config[0], self.steps)  # fmt: skip
         self.after_absorb(n_near)
 
     def after_absorb(self, n_near: int) -> None:
@@ -354,7 +359,8 @@ class PyBulletPhysics(RigidBodies):
         s, c, cid = self.state, self.contacts, self.cid
         crash_speed = self.p[P_CRASH_SPEED]
         crash_tilt = self.p[P_CRASH_TILT]
-        for i in np.flatnonzero(self.near):
+        prev_vel = self.work["prev_vel"]
+        for i in np.flatnonzero(self.work["near"]):
             body = self.ids[i]
             lin, ang = pb.getBaseVelocity(body, physicsClientId=cid)
             s.vel[i] = lin
@@ -374,9 +380,7 @@ class PyBulletPhysics(RigidBodies):
                 if other == self.floor_id:
                     c.contact[i] |= CONTACT_FLOOR
                     tilt = math.acos(min(1.0, max(-1.0, rot[2, 2])))
-                    if not c.crashed[i] and (
-                        self.prev_vel[i, 2] < -crash_speed or tilt > crash_tilt
-                    ):
+                    if not c.crashed[i] and (prev_vel[i, 2] < -crash_speed or tilt > crash_tilt):
                         self._crash(i, REASON_FLOOR, -1)
                 elif other in self.obstacle_ids:
                     c.contact[i] |= CONTACT_OBSTACLE

@@ -39,6 +39,7 @@ from statistics import NormalDist
 
 import numpy as np
 
+from mapf_envs.sim.state import POSITIONING, POSITIONING_CONFIG, FieldView
 from planners.jitcache import njit
 
 N_NOISE = 10
@@ -90,9 +91,9 @@ def lowpass_gain(dt: float, tau: float, smooth_tau: float) -> float:
     return math.sqrt((1.0 - b) * (1.0 + a * b) / ((1.0 + b) * (1.0 - a * b)))
 
 
-def pack_config(cfg: LpsConfig) -> np.ndarray:
-    """(8,) float64 constants for :func:`lps_update`:
-    a_fast, q_fast, a_bias, q_bias, b, kick_std, trigger threshold, dt_update."""
+def positioning_config(cfg: LpsConfig, spu: int) -> np.ndarray:
+    """The (1,) :data:`~mapf_envs.sim.state.POSITIONING_CONFIG` record of the kernels, for
+    an estimator update every ``spu`` physics steps."""
     dt = 1.0 / cfg.update_hz
     a = math.exp(-dt / cfg.tau)
     ab = math.exp(-dt / cfg.bias_tau)
@@ -100,86 +101,68 @@ def pack_config(cfg: LpsConfig) -> np.ndarray:
     sig_fast = cfg.std / lowpass_gain(dt, cfg.tau, cfg.smooth_tau)
     sig_bias = cfg.bias_std / lowpass_gain(dt, cfg.bias_tau, cfg.smooth_tau)
     p = cfg.outlier_rate * dt
-    threshold = NormalDist().inv_cdf(1.0 - p) if p > 0.0 else np.inf
-    return np.array(
-        [
-            a,
-            sig_fast * math.sqrt(1.0 - a * a),
-            ab,
-            sig_bias * math.sqrt(1.0 - ab * ab),
-            b,
-            cfg.outlier_std,
-            threshold,
-            dt,
-        ]
-    )
+    out = np.zeros(1, dtype=POSITIONING_CONFIG)
+    out["spu"] = spu
+    out["perfect"] = cfg.perfect
+    out["a_fast"] = a
+    out["q_fast"] = sig_fast * math.sqrt(1.0 - a * a)
+    out["a_bias"] = ab
+    out["q_bias"] = sig_bias * math.sqrt(1.0 - ab * ab)
+    out["smooth"] = b
+    out["kick_std"] = cfg.outlier_std
+    out["trigger"] = NormalDist().inv_cdf(1.0 - p) if p > 0.0 else np.inf
+    out["update_dt"] = dt
+    return out
 
 
-@dataclass
-class LpsState:
-    """Error-process state per drone (arrays (N, 3), metres) and outlier counts (N,)."""
-
-    fast: np.ndarray
-    bias: np.ndarray
-    error: np.ndarray
-    outliers: np.ndarray
-
-    @classmethod
-    def stationary(cls, n: int, cfg: LpsConfig, rng: np.random.Generator) -> LpsState:
-        """Start every process in its stationary distribution (draws 6 N normals from rng)."""
-        if cfg.perfect:
-            z = np.zeros((n, 3))
-            return cls(z, z.copy(), z.copy(), np.zeros(n, dtype=np.int64))
-        dt = 1.0 / cfg.update_hz
-        draw = rng.standard_normal((n, 6))
-        gain_fast = lowpass_gain(dt, cfg.tau, cfg.smooth_tau)
-        gain_bias = lowpass_gain(dt, cfg.bias_tau, cfg.smooth_tau)
-        fast = draw[:, 0:3] * (cfg.std / gain_fast)
-        bias = draw[:, 3:6] * (cfg.bias_std / gain_bias)
-        # the smoothed error starts where the raw processes are (no start-up transient),
-        # with the fast part scaled to its smoothed spread
-        error = bias * gain_bias + fast * gain_fast
-        return cls(fast, bias, error, np.zeros(n, dtype=np.int64))
+def stationary_records(n: int, cfg: LpsConfig, rng: np.random.Generator) -> np.ndarray:
+    """(n,) :data:`~mapf_envs.sim.state.POSITIONING` records with every error process in
+    its stationary distribution (draws 6 n normals from ``rng`` unless ``cfg.perfect``)."""
+    rec = np.zeros(n, dtype=POSITIONING)
+    if cfg.perfect:
+        return rec
+    dt = 1.0 / cfg.update_hz
+    draw = rng.standard_normal((n, 6))
+    gain_fast = lowpass_gain(dt, cfg.tau, cfg.smooth_tau)
+    gain_bias = lowpass_gain(dt, cfg.bias_tau, cfg.smooth_tau)
+    fast = draw[:, 0:3] * (cfg.std / gain_fast)
+    bias = draw[:, 3:6] * (cfg.bias_std / gain_bias)
+    rec["fast"] = fast
+    rec["bias"] = bias
+    # the smoothed error starts where the raw processes are (no start-up transient), with
+    # the fast part scaled to its smoothed spread
+    rec["error"] = bias * gain_bias + fast * gain_fast
+    return rec
 
 
 @njit(cache=True, error_model="numpy")
-def lps_update_range(
-    noise: np.ndarray, consts: np.ndarray, fast, bias, error, outliers, err_vel, lo, hi
-) -> None:
-    """:func:`lps_update` for drones ``lo .. hi - 1`` (``noise`` rows indexed by drone)."""
-    a = consts[0]
-    qa = consts[1]
-    ab = consts[2]
-    qb = consts[3]
-    b = consts[4]
-    kick = consts[5]
-    threshold = consts[6]
-    dt = consts[7]
+def lps_update_range(noise, lc, lps, lo: int, hi: int) -> None:
+    """One estimator update of the error processes of drones ``lo .. hi - 1`` (records
+    ``lps``, config record ``lc``) from ``noise`` (N, 10) standard normals (rows by drone):
+    advances ``fast``, ``bias`` and the smoothed ``error``, counts ``outliers`` and writes
+    the error's finite-difference rate ``err_vel``."""
+    a = lc.a_fast
+    qa = lc.q_fast
+    ab = lc.a_bias
+    qb = lc.q_bias
+    b = lc.smooth
+    kick = lc.kick_std
+    threshold = lc.trigger
+    dt = lc.update_dt
     for i in range(lo, hi):
+        r = lps[i]
         outlier = noise[i, 9] > threshold
         if outlier:
-            outliers[i] += 1
+            r.outliers += 1
         for ax in range(3):
-            f = a * fast[i, ax] + qa * noise[i, ax]
+            f = a * r.fast[ax] + qa * noise[i, ax]
             if outlier:
                 f += kick * noise[i, 6 + ax]
-            fast[i, ax] = f
-            bias[i, ax] = ab * bias[i, ax] + qb * noise[i, 3 + ax]
-            new = b * error[i, ax] + (1.0 - b) * (f + bias[i, ax])
-            err_vel[i, ax] = (new - error[i, ax]) / dt
-            error[i, ax] = new
-
-
-@njit(cache=True, error_model="numpy")
-def lps_update(
-    noise: np.ndarray, consts: np.ndarray, fast, bias, error, outliers, err_vel: np.ndarray
-) -> None:
-    """One estimator update for all drones from ``noise`` (N, 10) standard normals.
-
-    Advances ``fast``, ``bias`` and the smoothed ``error`` (N, 3) in place, counts
-    outliers (N,) and writes the error's finite-difference rate into ``err_vel`` (N, 3).
-    """
-    lps_update_range(noise, consts, fast, bias, error, outliers, err_vel, 0, fast.shape[0])
+            r.fast[ax] = f
+            r.bias[ax] = ab * r.bias[ax] + qb * noise[i, 3 + ax]
+            new = b * r.error[ax] + (1.0 - b) * (f + r.bias[ax])
+            r.err_vel[ax] = (new - r.error[ax]) / dt
+            r.error[ax] = new
 
 
 @njit(cache=True, inline="always")
@@ -192,46 +175,32 @@ def euler_of(qx: float, qy: float, qz: float, qw: float) -> tuple[float, float, 
     return roll, pitch, yaw
 
 
-@njit(cache=True)
-def quat_to_euler(qx: float, qy: float, qz: float, qw: float, out: np.ndarray) -> None:
-    """Roll, pitch, yaw (rad, ZYX: R = Rz(yaw) Ry(pitch) Rx(roll)) of quaternion (x,y,z,w)."""
-    out[0], out[1], out[2] = euler_of(qx, qy, qz, qw)
-
-
 @njit(cache=True, error_model="numpy")
-def write_estimate_range(
-    pos, vel, quat, omega, error, err_vel, perfect: bool, refresh: bool, est, lo, hi
-) -> None:
-    """:func:`write_estimate` for drones ``lo .. hi - 1``."""
+def write_estimate_range(body, lps, perfect: bool, refresh: bool, lo: int, hi: int) -> None:
+    """Fill the estimate ``lps[i].est`` (12,) of drones ``lo .. hi - 1`` from the truth in
+    ``body``: position (0:3) m and velocity (3:6) m/s, truth + error (written only when
+    ``refresh``, i.e. held between estimator updates; always when ``perfect``, without
+    error); roll, pitch, yaw (6:9) rad and body rates (9:12) rad/s from the truth, every
+    step."""
     for i in range(lo, hi):
+        b = body[i]
+        r = lps[i]
+        est = r.est
         if perfect:
             for ax in range(3):
-                est[i, ax] = pos[i, ax]
-                est[i, 3 + ax] = vel[i, ax]
+                est[ax] = b.pos[ax]
+                est[3 + ax] = b.vel[ax]
         elif refresh:
             for ax in range(3):
-                est[i, ax] = pos[i, ax] + error[i, ax]
-                est[i, 3 + ax] = vel[i, ax] + err_vel[i, ax]
-        roll, pitch, yaw = euler_of(quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3])
-        est[i, 6] = roll
-        est[i, 7] = pitch
-        est[i, 8] = yaw
+                est[ax] = b.pos[ax] + r.error[ax]
+                est[3 + ax] = b.vel[ax] + r.err_vel[ax]
+        q = b.quat
+        roll, pitch, yaw = euler_of(q[0], q[1], q[2], q[3])
+        est[6] = roll
+        est[7] = pitch
+        est[8] = yaw
         for ax in range(3):
-            est[i, 9 + ax] = omega[i, ax]
-
-
-@njit(cache=True, error_model="numpy")
-def write_estimate(
-    pos, vel, quat, omega, error, err_vel, perfect: bool, refresh: bool, est: np.ndarray
-) -> None:
-    """Fill the (N, 12) estimate vector the firmware reads.
-
-    Columns: position (0:3) m, velocity (3:6) m/s (both truth + error, only written when
-    ``refresh``, i.e. held between estimator updates; always written when ``perfect``),
-    roll, pitch, yaw (6:9) rad and body rates (9:12) rad/s from the truth, every step.
-    """
-    write_estimate_range(pos, vel, quat, omega, error, err_vel, perfect, refresh, est, 0,
-                         pos.shape[0])  # fmt: skip
+            est[9 + ax] = b.omega[ax]
 
 
 class LpsModel:
@@ -239,15 +208,16 @@ class LpsModel:
 
     ``Fleet`` uses the kernels directly; this class is the standalone form (tests, tools):
     ``model.update(pos, vel)`` advances one estimator update and returns the estimated
-    position and velocity (N, 3).
+    position and velocity (N, 3). ``state`` gives the error records' fields as views
+    (``state.error`` (N, 3) m, ``state.outliers`` (N,)).
     """
 
     def __init__(self, n: int, cfg: LpsConfig, rng: np.random.Generator) -> None:
         self.cfg = cfg
         self.rng = rng
-        self.consts = pack_config(cfg)
-        self.state = LpsState.stationary(n, cfg, rng)
-        self.err_vel = np.zeros((n, 3))
+        self.config = positioning_config(cfg, 1)
+        self.records = stationary_records(n, cfg, rng)
+        self.state = FieldView(self.records)
         self.n = n
 
     def draw(self, n_updates: int) -> np.ndarray:
@@ -262,6 +232,6 @@ class LpsModel:
             return np.array(pos, dtype=float), np.array(vel, dtype=float)
         if noise is None:
             noise = self.draw(1)[0]
-        s = self.state
-        lps_update(noise, self.consts, s.fast, s.bias, s.error, s.outliers, self.err_vel)
-        return pos + s.error, vel + self.err_vel
+        lps_update_range(np.ascontiguousarray(noise, dtype=float), self.config[0],
+                         self.records, 0, self.n)  # fmt: skip
+        return pos + self.records["error"], vel + self.records["err_vel"]
