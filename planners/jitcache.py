@@ -152,16 +152,20 @@ class ProjectCacheLocator(caching._CacheLocator):
         self._cache_path = str(cache_dir / self.get_suitable_cache_subpath(py_file))
 
     def get_cache_path(self) -> str:
+        """The directory this function's cache files go in."""
         return self._cache_path
 
     def get_source_stamp(self) -> str:
+        """The hash of the function's file and its project imports (:func:`source_stamp`)."""
         return source_stamp(self._py_file)
 
     def get_disambiguator(self) -> str:
+        """The function's first line number, told apart from same-named functions."""
         return str(self._lineno)
 
     @classmethod
     def from_function(cls, py_func, py_file):
+        """A locator for a function of the project, or None (numba's own locators then)."""
         path = Path(py_file)
         if not path.is_file() or _owner(path.resolve()) is None:
             return None
