@@ -33,7 +33,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mapf_envs.commands import FullStateSetpoint, GoTo, PositionSetpoint, VelocitySetpoint
+from mapf_envs.commands import (
+    GOTO_PEAK_FACTOR,
+    FullStateSetpoint,
+    GoTo,
+    PositionSetpoint,
+    VelocitySetpoint,
+)
 
 ACTION_TYPES = ("position", "velocity", "fullstate", "goto", "rpm")
 
@@ -46,7 +52,7 @@ ACTION_FIELDS: dict[str, tuple[str, ...]] = {
 }
 
 #: The peak speed of a go_to is 2.1875 distance / duration (7th-order polynomial).
-GOTO_PEAK = 2.1875
+GOTO_PEAK = GOTO_PEAK_FACTOR
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,8 @@
-"""Vehicle backends: the narrow interface the env flies drones through.
+"""The simulated vehicle backend and the backend-agnostic take-off.
 
-The env never touches a simulator or a radio directly; it talks to a :class:`Backend`:
+The env never touches a simulator or a radio directly; it talks to a
+:class:`mapf_envs.vehicle.Backend` (the protocol, with the records it returns, lives in
+:mod:`mapf_envs.vehicle`, which imports no simulator; it is re-exported here):
 
 ```python
 backend.reset(starts, hovering, seed)   # (N, 3) m; on the floor below them or hovering at them
@@ -11,11 +13,11 @@ backend.estimate(), backend.truth(), backend.status()
 backend.close()
 ```
 
-``estimate()`` is what the onboard estimator reports (position, velocity, attitude
-quaternion (x, y, z, w), body rates: the same arrays as :class:`mapf_envs.sim.Estimate`);
+``estimate()`` is what the onboard estimator reports (:class:`~mapf_envs.vehicle.Estimate`);
 ``truth()`` is ground truth where the backend has it (the real backend returns the
-estimate, it has nothing better); ``status()`` carries at least ``crashed`` (N,) bool and
-``crash_reason`` (N,) str ('' or 'floor', 'obstacle', 'drone', 'arena', 'numeric').
+estimate, it has nothing better); ``status()`` is a :class:`~mapf_envs.vehicle.FleetStatus`
+(``crashed`` (N,) bool and ``crash_reason`` (N,) str: '' or 'floor', 'obstacle', 'drone',
+'arena', 'numeric'; 'abort: ...' on real flights).
 
 :class:`SimBackend` implements it over :class:`mapf_envs.sim.Fleet` (a new Fleet per
 reset, so every episode is determined by its seed). The real-hardware backend (``real/``)
@@ -27,57 +29,13 @@ implements the same methods over cflib, with ``advance`` waiting on the wall clo
 from __future__ import annotations
 
 import math
-from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from mapf_envs.commands import GoTo, Takeoff
+from mapf_envs.vehicle import Backend, Capabilities, FleetLimits
 
-
-@runtime_checkable
-class Backend(Protocol):
-    """What the env needs from a fleet of vehicles (module docstring)."""
-
-    n: int
-
-    def reset(self, starts: np.ndarray, hovering: bool, seed: int | None) -> None:
-        """Start an episode with the drones at ``starts`` (N, 3) m: hovering there, or on the floor
-        below them."""
-        ...
-
-    def send(self, commands: dict) -> None:
-        """Send commands (drone index -> :mod:`mapf_envs.commands` command) to the drones."""
-        ...
-
-    def set_rpm(self, rpm: dict) -> None:
-        """Set rotor speeds (drone index -> (4,) rpm), bypassing the firmware."""
-        ...
-
-    def advance(self, dt: float) -> float:
-        """Let ``dt`` s of vehicle time pass; returns the backend's time (s)."""
-        ...
-
-    @property
-    def time(self) -> float:
-        """The backend's time (s)."""
-        ...
-
-    def estimate(self):
-        """The onboard estimates of all drones (pos m, vel m/s, quat x, y, z, w, body rates
-        rad/s)."""
-        ...
-
-    def truth(self):
-        """Ground truth of all drones, or the estimate where there is none."""
-        ...
-
-    def status(self):
-        """Fleet status with at least ``crashed`` (N,) bool and ``crash_reason`` (N,) str."""
-        ...
-
-    def close(self) -> None:
-        """Release the vehicles and any resources."""
-        ...
+__all__ = ["Backend", "SimBackend", "take_off"]
 
 
 class SimBackend:
@@ -115,18 +73,24 @@ class SimBackend:
         self.fleet = None
 
     @property
-    def limits(self):
-        """The fleet's command limits (:class:`mapf_envs.sim.FleetLimits`)."""
-        from mapf_envs.sim import FleetLimits
+    def capabilities(self) -> Capabilities:
+        """The simulated fleet's capabilities: its limits and maximum rotor speed, rpm control,
+        ground truth, hovering starts."""
+        from mapf_envs.sim import CrazyflieParams
 
-        return self.fleet_kwargs.get("limits") or FleetLimits()
+        params = self.fleet_kwargs.get("params") or CrazyflieParams()
+        return Capabilities(limits=self.fleet_kwargs.get("limits") or FleetLimits(),
+                            max_rpm=float(params.max_rpm))  # fmt: skip
+
+    @property
+    def limits(self) -> FleetLimits:
+        """The fleet's command limits (``capabilities.limits``)."""
+        return self.capabilities.limits
 
     @property
     def max_rpm(self) -> float:
-        """The simulated Crazyflie's maximum rotor speed (rpm)."""
-        from mapf_envs.sim import CrazyflieParams
-
-        return float((self.fleet_kwargs.get("params") or CrazyflieParams()).max_rpm)
+        """The simulated Crazyflie's maximum rotor speed (rpm, ``capabilities.max_rpm``)."""
+        return self.capabilities.max_rpm
 
     def reset(self, starts: np.ndarray, hovering: bool, seed: int | None) -> None:
         """Backend reset: close the previous fleet, build a new simulated Fleet at ``starts`` (N, 3)

@@ -19,16 +19,41 @@ before anything reaches a vehicle.
 | FullStateSetpoint   | commander.send_full_state_setpoint(...)               |
 | StopSetpoint        | commander.send_stop_setpoint()                        |
 | NotifyStop          | commander.send_notify_setpoint_stop()                 |
+| RpmSetpoint         | (none: the simulator's rotor-speed path, no firmware)  |
+
+Every consumer of commands (the simulated fleet's checks, the firmware emulation, the
+safety filter and the cflib dispatch of ``real/``, the simulated Crazyflie) routes them
+through one :class:`Dispatch` table: type -> handler, built once, covering every command
+type (a new command fails at import until each consumer has decided what to do with it).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
+from typing import Generic, TypeVar
 
 import numpy as np
 
 Vec3 = tuple[float, float, float]
+
+GOTO_PEAK_FACTOR = 35.0 / 16.0
+"""The peak speed of a (non-linear) go_to, takeoff or land is ``GOTO_PEAK_FACTOR * D / T``
+(2.1875: the 7th-order polynomial ``35 s^4 - 84 s^5 + 70 s^6 - 20 s^7`` the firmware's
+high-level planner flies over distance D in T s has its largest slope 35/16 at s = 1/2)."""
+
+
+def goto_peak_speed(distance: float, duration: float, linear: bool = False) -> float:
+    """m/s, the peak speed of a go_to over ``distance`` m in ``duration`` s (constant
+    ``distance / duration`` when ``linear``)."""
+    return (1.0 if linear else GOTO_PEAK_FACTOR) * distance / duration
+
+
+def goto_min_duration(distance: float, max_speed: float, linear: bool = False) -> float:
+    """s, the shortest go_to (or takeoff, land) duration over ``distance`` m whose peak speed
+    stays within ``max_speed`` m/s."""
+    return (1.0 if linear else GOTO_PEAK_FACTOR) * distance / max_speed
 
 
 def _check_finite(cmd: object) -> None:
@@ -226,6 +251,29 @@ class NotifyStop:
     remain_valid_ms: int = 0
 
 
+@dataclass(frozen=True)
+class RpmSetpoint:
+    """Rotor speeds (rpm) of motors M1..M4, bypassing the firmware (held until the next
+    command; the simulator's low-level research path, refused over cflib)."""
+
+    m1: float
+    m2: float
+    m3: float
+    m4: float
+
+    def __post_init__(self) -> None:
+        _check_finite(self)
+        for f in fields(self):
+            if getattr(self, f.name) < 0.0:
+                raise ValueError(f"RpmSetpoint.{f.name} must be >= 0 rpm, got "
+                                 f"{getattr(self, f.name)!r}")  # fmt: skip
+
+    @property
+    def rpm(self) -> tuple[float, float, float, float]:
+        """(m1, m2, m3, m4) rpm."""
+        return (self.m1, self.m2, self.m3, self.m4)
+
+
 Command = (
     Takeoff
     | Land
@@ -238,7 +286,85 @@ Command = (
     | FullStateSetpoint
     | StopSetpoint
     | NotifyStop
+    | RpmSetpoint
 )
 
+COMMAND_TYPES: tuple[type, ...] = (
+    Takeoff,
+    Land,
+    GoTo,
+    HighLevelStop,
+    UploadTrajectory,
+    StartTrajectory,
+    PositionSetpoint,
+    VelocitySetpoint,
+    FullStateSetpoint,
+    StopSetpoint,
+    NotifyStop,
+    RpmSetpoint,
+)
+"""Every command type, in the order of the module docstring's table."""
 HIGH_LEVEL = (Takeoff, Land, GoTo, HighLevelStop, StartTrajectory)
 STREAMING = (PositionSetpoint, VelocitySetpoint, FullStateSetpoint, StopSetpoint)
+
+H = TypeVar("H")
+
+
+class Dispatch(Generic[H]):
+    """One consumer's table ``command type -> handler`` (module docstring).
+
+    ``handlers`` must name every type of :data:`COMMAND_TYPES` (ValueError otherwise, so a
+    new command cannot be forgotten by a consumer); ``table[cmd]`` is the handler of a
+    command's exact type, ValueError ``"<consumer>: unknown command type <name>"`` for
+    anything else (a tuple, a string, a subclass)."""
+
+    def __init__(self, consumer: str, handlers: Mapping[type, H]) -> None:
+        missing = [t.__name__ for t in COMMAND_TYPES if t not in handlers]
+        extra = [getattr(t, "__name__", repr(t)) for t in handlers if t not in COMMAND_TYPES]
+        if missing or extra:
+            raise ValueError(f"{consumer}: dispatch table misses {missing}, has unknown {extra}")
+        self.consumer = consumer
+        self._handlers: dict[type, H] = dict(handlers)
+
+    def __getitem__(self, cmd: object) -> H:
+        try:
+            return self._handlers[type(cmd)]
+        except KeyError:
+            raise ValueError(
+                f"{self.consumer}: unknown command type {type(cmd).__name__}"
+            ) from None
+
+    def handles(self, cmd: object) -> bool:
+        """Whether ``cmd`` is of a command type of the table."""
+        return type(cmd) in self._handlers
+
+
+def group(types: tuple[type, ...], handler: H) -> dict[type, H]:
+    """``{t: handler for t in types}``: one handler for several command types."""
+    return dict.fromkeys(types, handler)
+
+
+__all__ = [
+    "COMMAND_TYPES",
+    "GOTO_PEAK_FACTOR",
+    "HIGH_LEVEL",
+    "STREAMING",
+    "Command",
+    "Dispatch",
+    "FullStateSetpoint",
+    "GoTo",
+    "HighLevelStop",
+    "Land",
+    "NotifyStop",
+    "PolyPiece",
+    "PositionSetpoint",
+    "RpmSetpoint",
+    "StartTrajectory",
+    "StopSetpoint",
+    "Takeoff",
+    "UploadTrajectory",
+    "VelocitySetpoint",
+    "goto_min_duration",
+    "goto_peak_speed",
+    "group",
+]

@@ -100,10 +100,11 @@ from pettingzoo import ParallelEnv
 from mapf_envs import actions as act
 from mapf_envs import observations as ob
 from mapf_envs.backend import Backend, SimBackend, take_off
-from mapf_envs.commands import Command
+from mapf_envs.commands import Command, RpmSetpoint
 from mapf_envs.metrics import FlightLog, min_separation
 from mapf_envs.rewards import RewardWeights, step_rewards
 from mapf_envs.scenarios import DEFAULT_SCENARIO, Scenario, get_scenario, plan_scenario
+from mapf_envs.vehicle import CRAZYFLIE_MAX_RPM
 from planners.ccbs import CCBSConfig
 
 START_MODES = ("floor", "hover")
@@ -234,7 +235,7 @@ class CrazyflieMapfEnv(ParallelEnv):
         limits = getattr(backend, "limits", None)
         fleet_speed = getattr(limits, "max_speed", 3.0)
         self._goto_speed = min(self.action_limits.goto_max_speed, 0.95 * fleet_speed)
-        max_rpm = getattr(backend, "max_rpm", 19487.0)
+        max_rpm = getattr(backend, "max_rpm", CRAZYFLIE_MAX_RPM)
         self._act_low, self._act_high = act.action_bounds(action, sc.arena, self.action_limits,
                                                           max_rpm)  # fmt: skip
         self.observation_layout = ob.observation_layout(k_nearest)
@@ -390,7 +391,7 @@ class CrazyflieMapfEnv(ParallelEnv):
         if kind == "rpm":
             targets = act.rpm_targets(a, ids)
             self.backend.set_rpm(targets)
-            cmds = {i: ("rpm", v) for i, v in targets.items()}
+            cmds = {i: RpmSetpoint(*map(float, v)) for i, v in targets.items()}
         else:
             if kind == "position":
                 cmds = act.position_commands(a, ids)

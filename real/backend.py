@@ -53,19 +53,22 @@ from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 
 from mapf_envs.commands import (
     HIGH_LEVEL,
+    Dispatch,
     FullStateSetpoint,
     GoTo,
     HighLevelStop,
     Land,
     NotifyStop,
     PositionSetpoint,
+    RpmSetpoint,
     StartTrajectory,
     StopSetpoint,
     Takeoff,
     UploadTrajectory,
     VelocitySetpoint,
+    group,
 )
-from mapf_envs.sim.fleet import Estimate, State
+from mapf_envs.vehicle import Capabilities, Estimate, FleetLimits, State
 from real.fleet_config import FleetConfig
 from real.flightlog import FlightRecorder
 from real.safety import SafetyMonitor, filter_command
@@ -116,8 +119,14 @@ class RealBackend:
         self.n = len(self.agents)
         self.safety = fleet.safety
         self.arena = fleet.arena
-        self.limits = SimpleNamespace(max_speed=fleet.safety.max_speed)
-        self.max_rpm = 19487.0
+        self.capabilities = Capabilities(
+            limits=FleetLimits(max_speed=fleet.safety.max_speed,
+                               max_yaw_rate=fleet.safety.max_yaw_rate,
+                               max_acceleration=fleet.safety.max_acceleration),
+            rpm_control=False, ground_truth=False, hovering_start=False, wall_clock=True,
+        )  # fmt: skip
+        self.limits = self.capabilities.limits
+        self.max_rpm = self.capabilities.max_rpm
         self.recorder = FlightRecorder(self.agents, self.uris)
         self._lock = threading.Lock()
         n = self.n
@@ -360,51 +369,61 @@ class RealBackend:
             self._dispatch(i, out)
 
     def _dispatch(self, i: int, cmd) -> None:
-        """The cflib call of one (already filtered) command."""
-        cf = self._cf(i)
-        hl, com = cf.high_level_commander, cf.commander
+        """The cflib call of one (already filtered) command (``_CFLIB``), then recorded."""
         if isinstance(cmd, HIGH_LEVEL) and self._mode[i] == "stream":
-            com.send_notify_setpoint_stop()
-        if isinstance(cmd, Takeoff):
-            hl.takeoff(cmd.height, cmd.duration, cmd.group_mask, yaw=cmd.yaw)
-        elif isinstance(cmd, Land):
-            hl.land(cmd.height, cmd.duration, cmd.group_mask, yaw=cmd.yaw)
-        elif isinstance(cmd, GoTo):
-            hl.go_to(cmd.x, cmd.y, cmd.z, cmd.yaw, cmd.duration, cmd.relative, cmd.linear,
-                     cmd.group_mask)  # fmt: skip
-        elif isinstance(cmd, HighLevelStop):
-            hl.stop(cmd.group_mask)
-        elif isinstance(cmd, StartTrajectory):
-            hl.start_trajectory(cmd.trajectory_id, cmd.time_scale, cmd.relative, False,
-                                cmd.reversed, cmd.group_mask)  # fmt: skip
-        elif isinstance(cmd, UploadTrajectory):
-            self._upload(i, cmd)
-        elif isinstance(cmd, NotifyStop):
-            com.send_notify_setpoint_stop(cmd.remain_valid_ms)
-            self._mode[i] = "hl"
-        elif isinstance(cmd, (PositionSetpoint, VelocitySetpoint, FullStateSetpoint)):
-            self._stream_call(i, cmd)
-            self._stream[i] = cmd
-            self._stream_at[i] = self.time
-            self._mode[i] = "stream"
-        elif isinstance(cmd, StopSetpoint):
-            com.send_stop_setpoint()
-            self._mode[i] = "idle"
-        if isinstance(cmd, HIGH_LEVEL):
-            self._mode[i] = "hl"
-            self._stream[i] = None
+            self._cf(i).commander.send_notify_setpoint_stop()
+        _CFLIB[cmd](self, i, cmd)
         self.recorder.command(self.time, i, cmd)
 
+    def _takeoff(self, i: int, cmd: Takeoff) -> None:
+        self._cf(i).high_level_commander.takeoff(cmd.height, cmd.duration, cmd.group_mask,
+                                                 yaw=cmd.yaw)  # fmt: skip
+        self._high_level_mode(i)
+
+    def _land_command(self, i: int, cmd: Land) -> None:
+        self._cf(i).high_level_commander.land(cmd.height, cmd.duration, cmd.group_mask,
+                                              yaw=cmd.yaw)  # fmt: skip
+        self._high_level_mode(i)
+
+    def _go_to(self, i: int, cmd: GoTo) -> None:
+        hl = self._cf(i).high_level_commander
+        hl.go_to(cmd.x, cmd.y, cmd.z, cmd.yaw, cmd.duration, cmd.relative, cmd.linear,
+                 cmd.group_mask)  # fmt: skip
+        self._high_level_mode(i)
+
+    def _hl_stop(self, i: int, cmd: HighLevelStop) -> None:
+        self._cf(i).high_level_commander.stop(cmd.group_mask)
+        self._high_level_mode(i)
+
+    def _start_trajectory(self, i: int, cmd: StartTrajectory) -> None:
+        self._cf(i).high_level_commander.start_trajectory(
+            cmd.trajectory_id, cmd.time_scale, cmd.relative, False, cmd.reversed, cmd.group_mask
+        )
+        self._high_level_mode(i)
+
+    def _high_level_mode(self, i: int) -> None:
+        self._mode[i] = "hl"
+        self._stream[i] = None
+
+    def _notify_stop(self, i: int, cmd: NotifyStop) -> None:
+        self._cf(i).commander.send_notify_setpoint_stop(cmd.remain_valid_ms)
+        self._mode[i] = "hl"
+
+    def _stream_setpoint(self, i: int, cmd) -> None:
+        self._stream_call(i, cmd)
+        self._stream[i] = cmd
+        self._stream_at[i] = self.time
+        self._mode[i] = "stream"
+
+    def _stop_setpoint(self, i: int, cmd: StopSetpoint) -> None:
+        self._cf(i).commander.send_stop_setpoint()
+        self._mode[i] = "idle"
+
+    def _rpm(self, i: int, cmd: RpmSetpoint) -> None:
+        raise ValueError("RpmSetpoint has no cflib path (the safety filter refuses it)")
+
     def _stream_call(self, i: int, cmd) -> None:
-        com = self._cf(i).commander
-        if isinstance(cmd, PositionSetpoint):
-            com.send_position_setpoint(cmd.x, cmd.y, cmd.z, math.degrees(cmd.yaw))
-        elif isinstance(cmd, VelocitySetpoint):
-            com.send_velocity_world_setpoint(cmd.vx, cmd.vy, cmd.vz, math.degrees(cmd.yaw_rate))
-        else:
-            q = (0.0, 0.0, math.sin(cmd.yaw / 2), math.cos(cmd.yaw / 2))
-            com.send_full_state_setpoint(cmd.pos, cmd.vel, cmd.acc, q, cmd.roll_rate,
-                                         cmd.pitch_rate, cmd.yaw_rate)  # fmt: skip
+        _STREAM_CALLS[type(cmd)](self._cf(i).commander, cmd)
 
     def _upload(self, i: int, cmd: UploadTrajectory) -> None:
         from cflib.crazyflie.mem import MemoryElement, Poly4D
@@ -655,3 +674,42 @@ class RealBackend:
             th.join()
         if scfs:
             self._event(None, "connect", "disconnected")
+
+
+def _send_position(com, cmd: PositionSetpoint) -> None:
+    com.send_position_setpoint(cmd.x, cmd.y, cmd.z, math.degrees(cmd.yaw))
+
+
+def _send_velocity(com, cmd: VelocitySetpoint) -> None:
+    com.send_velocity_world_setpoint(cmd.vx, cmd.vy, cmd.vz, math.degrees(cmd.yaw_rate))
+
+
+def _send_full_state(com, cmd: FullStateSetpoint) -> None:
+    q = (0.0, 0.0, math.sin(cmd.yaw / 2), math.cos(cmd.yaw / 2))
+    com.send_full_state_setpoint(cmd.pos, cmd.vel, cmd.acc, q, cmd.roll_rate, cmd.pitch_rate,
+                                 cmd.yaw_rate)  # fmt: skip
+
+
+#: streamed setpoint type -> its cflib commander call (sent again by the keep-alive)
+_STREAM_CALLS = {
+    PositionSetpoint: _send_position,
+    VelocitySetpoint: _send_velocity,
+    FullStateSetpoint: _send_full_state,
+}
+
+#: command type -> the RealBackend method that makes its cflib call
+_CFLIB: Dispatch = Dispatch(
+    "RealBackend",
+    {
+        Takeoff: RealBackend._takeoff,
+        Land: RealBackend._land_command,
+        GoTo: RealBackend._go_to,
+        HighLevelStop: RealBackend._hl_stop,
+        StartTrajectory: RealBackend._start_trajectory,
+        UploadTrajectory: RealBackend._upload,
+        NotifyStop: RealBackend._notify_stop,
+        **group(tuple(_STREAM_CALLS), RealBackend._stream_setpoint),
+        StopSetpoint: RealBackend._stop_setpoint,
+        RpmSetpoint: RealBackend._rpm,
+    },
+)

@@ -13,14 +13,16 @@ The **geofence** is the fleet's arena shrunk by ``geofence_margin`` on every sid
 |                    | estimate is outside the geofence                                  |
 | FullStateSetpoint  | position clipped, velocity and acceleration scaled to their limits|
 | GoTo               | target clipped (a relative one made absolute from the estimate), |
-|                    | duration stretched so the peak speed 2.1875 D / T (D / T linear)  |
+|                    | duration stretched so the peak speed ``GOTO_PEAK_FACTOR`` D / T   |
+|                    | (2.1875 D / T; D / T linear)                                      |
 |                    | stays within ``max_speed``                                        |
 | Takeoff, Land      | height clipped to the geofence top; duration stretched as GoTo   |
 | StartTrajectory,   | passed (an uploaded trajectory is checked when uploaded:          |
 | NotifyStop         | UploadTrajectory is refused if a sample leaves the geofence or    |
 |                    | exceeds ``max_speed``)                                            |
 | StopSetpoint,      | refused: cutting the motors in flight is the safety layer's own  |
-| HighLevelStop, rpm | decision (emergency stop), not a policy's                         |
+| HighLevelStop,     | decision (emergency stop), not a policy's; RpmSetpoint has no     |
+| RpmSetpoint        | cflib path                                                        |
 
 Checks (:class:`SafetyMonitor`, every ~10 ms of the control loop)
 ------------------------------------------------------------------
@@ -42,17 +44,20 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from mapf_envs.commands import (
+    Dispatch,
     FullStateSetpoint,
     GoTo,
     HighLevelStop,
     Land,
     NotifyStop,
     PositionSetpoint,
+    RpmSetpoint,
     StartTrajectory,
     StopSetpoint,
     Takeoff,
     UploadTrajectory,
     VelocitySetpoint,
+    goto_min_duration,
 )
 
 RESPONSES = ("land", "stop")
@@ -148,83 +153,128 @@ def filter_command(cmd, est_pos: np.ndarray, arena, limits: SafetyLimits):
     """``(command or None, note)``: the command to send (clipped) or None (refused), and
     a note saying what was changed ('' when nothing). ``est_pos`` (3,) m."""
     lo, hi = geofence(arena, limits)
-    vmax = limits.max_speed
+    if not _FILTERS.handles(cmd):
+        return None, f"refused: unknown command {type(cmd).__name__}"
+    return _FILTERS[cmd](cmd, np.asarray(est_pos, float), lo, hi, limits)
+
+
+# One filter per command type: (cmd, est_pos (3,) m, geofence lo, hi (3,) m, limits) ->
+# (command or None, note).
+
+
+def _refuse_rpm(cmd: RpmSetpoint, est_pos, lo, hi, limits: SafetyLimits):
+    return None, "refused: rpm commands have no cflib path"
+
+
+def _refuse_motor_cut(cmd, est_pos, lo, hi, limits: SafetyLimits):
+    return None, f"refused: {type(cmd).__name__} (motor cut-off is the safety layer's)"
+
+
+def _pass(cmd, est_pos, lo, hi, limits: SafetyLimits):
+    return cmd, ""
+
+
+def _filter_position(cmd: PositionSetpoint, est_pos, lo, hi, limits: SafetyLimits):
+    p, c = _clip3((cmd.x, cmd.y, cmd.z), lo, hi)
+    if c:
+        return PositionSetpoint(*p, cmd.yaw), "position clipped to the geofence"
+    return cmd, ""
+
+
+def _filter_velocity(cmd: VelocitySetpoint, est_pos, lo, hi, limits: SafetyLimits):
+    vmax, yr = limits.max_speed, limits.max_yaw_rate
+    v = np.array([cmd.vx, cmd.vy, cmd.vz], float)
+    notes = []
+    outward = ((est_pos < lo) & (v < 0)) | ((est_pos > hi) & (v > 0))
+    if outward.any():
+        v[outward] = 0.0
+        notes.append("outward velocity zeroed outside the geofence")
+    vs, c = _scale(v, vmax)
+    if c:
+        notes.append(f"speed scaled to {vmax} m/s")
+    rate = float(np.clip(cmd.yaw_rate, -yr, yr))
+    if rate != cmd.yaw_rate:
+        notes.append(f"yaw rate clipped to {yr:.3f} rad/s")
+    return VelocitySetpoint(*vs, rate), "; ".join(notes)
+
+
+def _filter_full_state(cmd: FullStateSetpoint, est_pos, lo, hi, limits: SafetyLimits):
     yr = limits.max_yaw_rate
-    if isinstance(cmd, tuple) and cmd and cmd[0] == "rpm":
-        return None, "refused: rpm commands have no cflib path"
-    if isinstance(cmd, (StopSetpoint, HighLevelStop)):
-        return None, f"refused: {type(cmd).__name__} (motor cut-off is the safety layer's)"
-    if isinstance(cmd, (NotifyStop, StartTrajectory)):
-        return cmd, ""
-    if isinstance(cmd, PositionSetpoint):
-        p, c = _clip3((cmd.x, cmd.y, cmd.z), lo, hi)
-        return (PositionSetpoint(*p, cmd.yaw), "position clipped to the geofence") if c else (
-            cmd, "")  # fmt: skip
-    if isinstance(cmd, VelocitySetpoint):
-        v = np.array([cmd.vx, cmd.vy, cmd.vz], float)
-        notes = []
-        outward = ((est_pos < lo) & (v < 0)) | ((est_pos > hi) & (v > 0))
-        if outward.any():
-            v[outward] = 0.0
-            notes.append("outward velocity zeroed outside the geofence")
-        vs, c = _scale(v, vmax)
-        if c:
-            notes.append(f"speed scaled to {vmax} m/s")
-        rate = float(np.clip(cmd.yaw_rate, -yr, yr))
-        if rate != cmd.yaw_rate:
-            notes.append(f"yaw rate clipped to {yr:.3f} rad/s")
-        return VelocitySetpoint(*vs, rate), "; ".join(notes)
-    if isinstance(cmd, FullStateSetpoint):
-        p, c1 = _clip3(cmd.pos, lo, hi)
-        v, c2 = _scale(cmd.vel, vmax)
-        a, c3 = _scale(cmd.acc, limits.max_acceleration)
-        rates = [float(np.clip(r, -yr, yr)) for r in (cmd.roll_rate, cmd.pitch_rate, cmd.yaw_rate)]
-        c4 = rates != [cmd.roll_rate, cmd.pitch_rate, cmd.yaw_rate]
-        notes = [
-            n
-            for n, c in (
-                ("position clipped", c1),
-                ("velocity scaled", c2),
-                ("acceleration scaled", c3),
-                ("rates clipped", c4),
-            )
-            if c
-        ]
-        return FullStateSetpoint(p, v, a, cmd.yaw, *rates), "; ".join(notes)
-    if isinstance(cmd, GoTo):
-        target = np.array([cmd.x, cmd.y, cmd.z], float)
-        if cmd.relative:
-            target = target + est_pos
-        p, c = _clip3(target, lo, hi)
-        dist = float(np.linalg.norm(np.asarray(p) - est_pos))
-        k = 1.0 if cmd.linear else 2.1875
-        duration = max(cmd.duration, k * dist / vmax)
-        stretched = duration > cmd.duration
-        notes = [n for n, f in (("target clipped to the geofence", c),
-                                (f"duration stretched to {duration:.2f} s", stretched),
-                                ("made absolute", cmd.relative)) if f]  # fmt: skip
-        out = replace(cmd, x=p[0], y=p[1], z=p[2], duration=duration, relative=False)
-        return out, "; ".join(notes)
-    if isinstance(cmd, (Takeoff, Land)):
-        h = float(min(cmd.height, hi[2]))
-        duration = max(cmd.duration, 2.1875 * abs(h - float(est_pos[2])) / vmax)
-        notes = [n for n, f in (("height clipped to the geofence", h != cmd.height),
-                                (f"duration stretched to {duration:.2f} s",
-                                 duration > cmd.duration)) if f]  # fmt: skip
-        return replace(cmd, height=h, duration=duration), "; ".join(notes)
-    if isinstance(cmd, UploadTrajectory):
-        for piece in cmd.pieces:
-            t = np.linspace(0.0, piece.duration, 11)
-            c = np.asarray(piece.coeffs, float)
-            pos = np.stack([np.polyval(c[k][::-1], t) for k in range(3)], axis=1)
-            dc = c[:3, 1:] * np.arange(1, 8)
-            vel = np.stack([np.polyval(dc[k][::-1], t) for k in range(3)], axis=1)
-            if np.any(pos < lo - 1e-6) or np.any(pos > hi + 1e-6):
-                return None, "refused: the trajectory leaves the geofence"
-            if np.any(np.linalg.norm(vel, axis=1) > vmax + 1e-6):
-                return None, f"refused: the trajectory exceeds {vmax} m/s"
-        return cmd, ""
-    return None, f"refused: unknown command {type(cmd).__name__}"
+    p, c1 = _clip3(cmd.pos, lo, hi)
+    v, c2 = _scale(cmd.vel, limits.max_speed)
+    a, c3 = _scale(cmd.acc, limits.max_acceleration)
+    rates = [float(np.clip(r, -yr, yr)) for r in (cmd.roll_rate, cmd.pitch_rate, cmd.yaw_rate)]
+    c4 = rates != [cmd.roll_rate, cmd.pitch_rate, cmd.yaw_rate]
+    notes = [
+        n
+        for n, c in (
+            ("position clipped", c1),
+            ("velocity scaled", c2),
+            ("acceleration scaled", c3),
+            ("rates clipped", c4),
+        )
+        if c
+    ]
+    return FullStateSetpoint(p, v, a, cmd.yaw, *rates), "; ".join(notes)
+
+
+def _filter_goto(cmd: GoTo, est_pos, lo, hi, limits: SafetyLimits):
+    target = np.array([cmd.x, cmd.y, cmd.z], float)
+    if cmd.relative:
+        target = target + est_pos
+    p, c = _clip3(target, lo, hi)
+    dist = float(np.linalg.norm(np.asarray(p) - est_pos))
+    duration = max(cmd.duration, goto_min_duration(dist, limits.max_speed, cmd.linear))
+    stretched = duration > cmd.duration
+    notes = [n for n, f in (("target clipped to the geofence", c),
+                            (f"duration stretched to {duration:.2f} s", stretched),
+                            ("made absolute", cmd.relative)) if f]  # fmt: skip
+    out = replace(cmd, x=p[0], y=p[1], z=p[2], duration=duration, relative=False)
+    return out, "; ".join(notes)
+
+
+def _filter_vertical(cmd: Takeoff | Land, est_pos, lo, hi, limits: SafetyLimits):
+    h = float(min(cmd.height, hi[2]))
+    rise = abs(h - float(est_pos[2]))
+    duration = max(cmd.duration, goto_min_duration(rise, limits.max_speed))
+    notes = [n for n, f in (("height clipped to the geofence", h != cmd.height),
+                            (f"duration stretched to {duration:.2f} s",
+                             duration > cmd.duration)) if f]  # fmt: skip
+    return replace(cmd, height=h, duration=duration), "; ".join(notes)
+
+
+def _filter_upload(cmd: UploadTrajectory, est_pos, lo, hi, limits: SafetyLimits):
+    vmax = limits.max_speed
+    for piece in cmd.pieces:
+        t = np.linspace(0.0, piece.duration, 11)
+        c = np.asarray(piece.coeffs, float)
+        pos = np.stack([np.polyval(c[k][::-1], t) for k in range(3)], axis=1)
+        dc = c[:3, 1:] * np.arange(1, 8)
+        vel = np.stack([np.polyval(dc[k][::-1], t) for k in range(3)], axis=1)
+        if np.any(pos < lo - 1e-6) or np.any(pos > hi + 1e-6):
+            return None, "refused: the trajectory leaves the geofence"
+        if np.any(np.linalg.norm(vel, axis=1) > vmax + 1e-6):
+            return None, f"refused: the trajectory exceeds {vmax} m/s"
+    return cmd, ""
+
+
+_FILTERS: Dispatch = Dispatch(
+    "safety filter",
+    {
+        PositionSetpoint: _filter_position,
+        VelocitySetpoint: _filter_velocity,
+        FullStateSetpoint: _filter_full_state,
+        GoTo: _filter_goto,
+        Takeoff: _filter_vertical,
+        Land: _filter_vertical,
+        UploadTrajectory: _filter_upload,
+        StartTrajectory: _pass,
+        NotifyStop: _pass,
+        StopSetpoint: _refuse_motor_cut,
+        HighLevelStop: _refuse_motor_cut,
+        RpmSetpoint: _refuse_rpm,
+    },
+)
 
 
 @dataclass(frozen=True)

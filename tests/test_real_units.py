@@ -15,10 +15,12 @@ from cflib.crazyflie.commander import Commander  # noqa: E402
 from cflib.crazyflie.high_level_commander import HighLevelCommander  # noqa: E402
 
 from mapf_envs.commands import (  # noqa: E402
+    GOTO_PEAK_FACTOR,
     FullStateSetpoint,
     GoTo,
     Land,
     PositionSetpoint,
+    RpmSetpoint,
     StartTrajectory,
     StopSetpoint,
     Takeoff,
@@ -165,7 +167,9 @@ def test_geofence_clips_positions_and_refuses_motor_cuts():
     out, note = filter_command(PositionSetpoint(1.0, 1.0, 1.0), est, ARENA, L)
     assert out == PositionSetpoint(1.0, 1.0, 1.0) and note == ""
     assert filter_command(StopSetpoint(), est, ARENA, L)[0] is None
-    assert filter_command(("rpm", np.zeros(4)), est, ARENA, L)[0] is None
+    assert filter_command(RpmSetpoint(0.0, 0.0, 0.0, 0.0), est, ARENA, L)[0] is None
+    out, note = filter_command(("rpm", np.zeros(4)), est, ARENA, L)  # not a command
+    assert out is None and "unknown command tuple" in note
 
 
 def test_speed_limits_scale_velocity_and_stretch_goto():
@@ -177,7 +181,7 @@ def test_speed_limits_scale_velocity_and_stretch_goto():
     out, note = filter_command(VelocitySetpoint(0.5, 0.2, 0.0), outside, ARENA, L)
     assert out.vx == 0.0 and out.vy == pytest.approx(0.2) and "outward" in note
     out, note = filter_command(GoTo(1.8, 1.0, 0.5, 0.0, 0.5), est, ARENA, L)
-    assert out.duration == pytest.approx(2.1875 * 0.8 / 1.0) and "stretched" in note
+    assert out.duration == pytest.approx(GOTO_PEAK_FACTOR * 0.8 / 1.0) and "stretched" in note
     out, _ = filter_command(GoTo(0.5, 0.0, 0.0, 0.0, 5.0, relative=True), est, ARENA, L)
     assert not out.relative and out.x == pytest.approx(1.5)
     out, _ = filter_command(Takeoff(5.0, 1.0), est, ARENA, L)

@@ -91,17 +91,20 @@ from enum import IntEnum
 import numpy as np
 
 from mapf_envs.commands import (
+    Dispatch,
     FullStateSetpoint,
     GoTo,
     HighLevelStop,
     Land,
     NotifyStop,
     PositionSetpoint,
+    RpmSetpoint,
     StartTrajectory,
     StopSetpoint,
     Takeoff,
     UploadTrajectory,
     VelocitySetpoint,
+    group,
 )
 from mapf_envs.sim.hl_planner import (
     MAX_PIECES,
@@ -1082,45 +1085,33 @@ class Firmware:
     def submit(self, drone: int, cmd, now: float, est) -> None:
         """Apply one command to ``drone`` at ``now`` s, given the estimates ``est`` (n, 12).
 
-        Raises ValueError for an unknown drone, a bad ``est`` or an upload that does not
-        fit. The firmware's own refusals (takeoff when not idle, land while landing,
-        unknown trajectory, locked drone, not in the command's group) are recorded in
-        ``events`` and otherwise ignored, as on the real drone.
+        Raises ValueError for an unknown drone, a bad ``est``, a command type the firmware
+        does not take (:class:`~mapf_envs.commands.RpmSetpoint` bypasses it) or an upload
+        that does not fit. The firmware's own refusals (takeoff when not idle, land while
+        landing, unknown trajectory, locked drone, not in the command's group) are
+        recorded in ``events`` and otherwise ignored, as on the real drone.
         """
         self._check_drone(drone)
         est = self._check_est(est)
-        now = float(now)
+        handler = _FIRMWARE_INTAKE[cmd]
+        handler(self, drone, cmd, float(now), est)
+
+    def _accepts(self, drone: int, cmd, now: float, masked: bool) -> bool:
+        """False (and an event) when the drone is locked or, for a command with a group
+        mask (``masked``), not in the command's group."""
         name = type(cmd).__name__
-        if isinstance(cmd, UploadTrajectory):
-            self._upload(drone, cmd)
-            return
         if self._fw_i[drone, I_LOCKED]:
             self.events.append((now, drone, f"{name} refused: drone is locked"))
-            return
-        if isinstance(cmd, (Takeoff, Land, GoTo, HighLevelStop, StartTrajectory)):
+            return False
+        if masked:
             mask = cmd.group_mask
-            if not (mask == 0 or (mask & int(self._fw_i[drone, I_GROUP])) != 0):
+            group = int(self._fw_i[drone, I_GROUP])
+            if not (mask == 0 or (mask & group) != 0):
                 self.events.append(
-                    (
-                        now,
-                        drone,
-                        f"{name} ignored: group mask {mask} does not match group "
-                        f"{int(self._fw_i[drone, I_GROUP])}",
-                    )
+                    (now, drone, f"{name} ignored: group mask {mask} does not match group {group}")
                 )
-                return
-            self._high_level(drone, cmd, now, est)
-        elif isinstance(cmd, (PositionSetpoint, VelocitySetpoint, FullStateSetpoint, StopSetpoint)):
-            self._stream(drone, cmd, now)
-        elif isinstance(cmd, NotifyStop):
-            fi = self._fw_i[drone]
-            ff = self._fw_f[drone]
-            fi[I_PRIORITY] = PRIO_HL
-            ff[F_HL_POS : F_HL_POS + 3] = est[drone, 0:3]
-            ff[F_HL_VEL : F_HL_VEL + 3] = est[drone, 3:6]
-            ff[F_HL_YAW] = est[drone, 8]
-        else:
-            raise ValueError(f"Firmware.submit: unknown command type {name}")
+                return False
+        return True
 
     def _start_state(self, drone: int, now: float, est: np.ndarray):
         """(pos, vel, acc, yaw, yaw_rate) a new plan starts from: the plan at ``now``, or the
@@ -1137,104 +1128,124 @@ class Firmware:
         self._fw_i[drone, I_HL_TYPE] = PLAN_PLANNED
         self._fw_i[drone, I_HL_STATE] = state
 
-    def _high_level(self, drone: int, cmd, now: float, est: np.ndarray) -> None:
-        fi = self._fw_i[drone]
-        state = int(fi[I_HL_STATE])
-        name = type(cmd).__name__
-        if isinstance(cmd, HighLevelStop):
-            fi[I_HL_STATE] = HL_IDLE
+    def _hl_stop(self, drone: int, cmd: HighLevelStop, now: float, est: np.ndarray) -> None:
+        if self._accepts(drone, cmd, now, masked=True):
+            self._fw_i[drone, I_HL_STATE] = HL_IDLE
+
+    def _takeoff(self, drone: int, cmd: Takeoff, now: float, est: np.ndarray) -> None:
+        if not self._accepts(drone, cmd, now, masked=True):
+            return
+        state = int(self._fw_i[drone, I_HL_STATE])
+        pos, vel, acc, yaw, yaw_rate = self._start_state(drone, now, est)
+        if state != HL_IDLE:
+            self.events.append(
+                (now, drone, f"Takeoff refused: planner is {_HL_STATE_NAMES[state]}, not IDLE")
+            )
+            return
+        goal_yaw = yaw if cmd.yaw is None else cmd.yaw
+        plan_vertical_coeffs(self._plan_coef[drone], pos, yaw, cmd.height, goal_yaw, cmd.duration)
+        self._set_plan(drone, now, cmd.duration, HL_FLYING)
+
+    def _land(self, drone: int, cmd: Land, now: float, est: np.ndarray) -> None:
+        if not self._accepts(drone, cmd, now, masked=True):
+            return
+        state = int(self._fw_i[drone, I_HL_STATE])
+        pos, vel, acc, yaw, yaw_rate = self._start_state(drone, now, est)
+        if state == HL_LANDING:
+            self.events.append((now, drone, "Land refused: already landing"))
+            return
+        goal_yaw = yaw if cmd.yaw is None else cmd.yaw
+        plan_vertical_coeffs(self._plan_coef[drone], pos, yaw, cmd.height, goal_yaw, cmd.duration)
+        self._set_plan(drone, now, cmd.duration, HL_LANDING)
+
+    def _goto(self, drone: int, cmd: GoTo, now: float, est: np.ndarray) -> None:
+        if not self._accepts(drone, cmd, now, masked=True):
             return
         pos, vel, acc, yaw, yaw_rate = self._start_state(drone, now, est)
-        coef = self._plan_coef[drone]
-        if isinstance(cmd, Takeoff):
-            if state != HL_IDLE:
-                self.events.append(
-                    (now, drone, f"Takeoff refused: planner is {_HL_STATE_NAMES[state]}, not IDLE")
-                )
-                return
-            goal_yaw = yaw if cmd.yaw is None else cmd.yaw
-            plan_vertical_coeffs(coef, pos, yaw, cmd.height, goal_yaw, cmd.duration)
-            self._set_plan(drone, now, cmd.duration, HL_FLYING)
-        elif isinstance(cmd, Land):
-            if state == HL_LANDING:
-                self.events.append((now, drone, "Land refused: already landing"))
-                return
-            goal_yaw = yaw if cmd.yaw is None else cmd.yaw
-            plan_vertical_coeffs(coef, pos, yaw, cmd.height, goal_yaw, cmd.duration)
-            self._set_plan(drone, now, cmd.duration, HL_LANDING)
-        elif isinstance(cmd, GoTo):
-            goal = np.array([cmd.x, cmd.y, cmd.z], dtype=float)
-            plan_goto_coeffs(
-                coef,
-                pos,
-                vel,
-                acc,
-                yaw,
-                yaw_rate,
-                goal,
-                cmd.yaw,
-                cmd.duration,
-                bool(cmd.relative),
-                bool(cmd.linear),
-            )
-            self._set_plan(drone, now, cmd.duration, HL_FLYING)
-        elif isinstance(cmd, StartTrajectory):
-            tid = cmd.trajectory_id
-            if tid >= NUM_TRAJECTORY_DEFINITIONS or self._traj_table[drone, tid, 1] == 0:
-                self.events.append((now, drone, f"{name} refused: trajectory {tid} is not defined"))
-                return
-            ff = self._fw_f[drone]
-            ff[F_TRAJ_SHIFT : F_TRAJ_SHIFT + 3] = 0.0
-            if cmd.relative:
-                out = np.zeros(11)
-                off, npieces = self._traj_table[drone, tid]
-                trajectory_eval(
-                    self._traj_coef[drone],
-                    self._traj_dur[drone],
-                    int(off),
-                    int(npieces),
-                    0.0,
-                    float(cmd.time_scale),
-                    bool(cmd.reversed),
-                    np.zeros(3),
-                    out,
-                )
-                ff[F_TRAJ_SHIFT : F_TRAJ_SHIFT + 3] = pos - out[0:3]
-            ff[F_TRAJ_T0] = now
-            ff[F_TRAJ_SCALE] = cmd.time_scale
-            fi[I_TRAJ_ID] = tid
-            fi[I_TRAJ_REVERSED] = 1 if cmd.reversed else 0
-            fi[I_HL_TYPE] = PLAN_TRAJECTORY
-            fi[I_HL_STATE] = HL_FLYING
+        goal = np.array([cmd.x, cmd.y, cmd.z], dtype=float)
+        plan_goto_coeffs(
+            self._plan_coef[drone],
+            pos,
+            vel,
+            acc,
+            yaw,
+            yaw_rate,
+            goal,
+            cmd.yaw,
+            cmd.duration,
+            bool(cmd.relative),
+            bool(cmd.linear),
+        )
+        self._set_plan(drone, now, cmd.duration, HL_FLYING)
 
-    def _stream(self, drone: int, cmd, now: float) -> None:
+    def _start_trajectory(
+        self, drone: int, cmd: StartTrajectory, now: float, est: np.ndarray
+    ) -> None:
+        if not self._accepts(drone, cmd, now, masked=True):
+            return
+        pos, vel, acc, yaw, yaw_rate = self._start_state(drone, now, est)
+        fi = self._fw_i[drone]
+        tid = cmd.trajectory_id
+        if tid >= NUM_TRAJECTORY_DEFINITIONS or self._traj_table[drone, tid, 1] == 0:
+            self.events.append(
+                (now, drone, f"StartTrajectory refused: trajectory {tid} is not defined")
+            )
+            return
+        ff = self._fw_f[drone]
+        ff[F_TRAJ_SHIFT : F_TRAJ_SHIFT + 3] = 0.0
+        if cmd.relative:
+            out = np.zeros(11)
+            off, npieces = self._traj_table[drone, tid]
+            trajectory_eval(
+                self._traj_coef[drone],
+                self._traj_dur[drone],
+                int(off),
+                int(npieces),
+                0.0,
+                float(cmd.time_scale),
+                bool(cmd.reversed),
+                np.zeros(3),
+                out,
+            )
+            ff[F_TRAJ_SHIFT : F_TRAJ_SHIFT + 3] = pos - out[0:3]
+        ff[F_TRAJ_T0] = now
+        ff[F_TRAJ_SCALE] = cmd.time_scale
+        fi[I_TRAJ_ID] = tid
+        fi[I_TRAJ_REVERSED] = 1 if cmd.reversed else 0
+        fi[I_HL_TYPE] = PLAN_TRAJECTORY
+        fi[I_HL_STATE] = HL_FLYING
+
+    def _notify_stop(self, drone: int, cmd: NotifyStop, now: float, est: np.ndarray) -> None:
+        if not self._accepts(drone, cmd, now, masked=False):
+            return
+        fi = self._fw_i[drone]
+        ff = self._fw_f[drone]
+        fi[I_PRIORITY] = PRIO_HL
+        ff[F_HL_POS : F_HL_POS + 3] = est[drone, 0:3]
+        ff[F_HL_VEL : F_HL_VEL + 3] = est[drone, 3:6]
+        ff[F_HL_YAW] = est[drone, 8]
+
+    def _stream(self, drone: int, cmd, now: float, est: np.ndarray) -> None:
+        """A streaming setpoint: its fields, modes and kind from ``_STREAM_SETPOINT``."""
+        if not self._accepts(drone, cmd, now, masked=False):
+            return
         fi = self._fw_i[drone]
         ff = self._fw_f[drone]
         if PRIO_STREAM < fi[I_PRIORITY]:
             return
         ff[F_SP_POS : F_SP_THRUST + 1] = 0.0
-        if isinstance(cmd, PositionSetpoint):
-            ff[F_SP_POS : F_SP_POS + 3] = (cmd.x, cmd.y, cmd.z)
-            ff[F_SP_YAW] = cmd.yaw
-            modes, kind = (MODE_ABS, MODE_ABS, MODE_ABS, MODE_ABS), KIND_POSITION
-        elif isinstance(cmd, VelocitySetpoint):
-            ff[F_SP_VEL : F_SP_VEL + 3] = (cmd.vx, cmd.vy, cmd.vz)
-            ff[F_SP_YAWRATE] = cmd.yaw_rate
-            modes, kind = (MODE_VELOCITY,) * 4, KIND_VELOCITY
-        elif isinstance(cmd, FullStateSetpoint):
-            ff[F_SP_POS : F_SP_POS + 3] = cmd.pos
-            ff[F_SP_VEL : F_SP_VEL + 3] = cmd.vel
-            ff[F_SP_ACC : F_SP_ACC + 3] = cmd.acc
-            ff[F_SP_YAW] = cmd.yaw
-            modes, kind = (MODE_ABS, MODE_ABS, MODE_ABS, MODE_ABS), KIND_FULLSTATE
-        else:  # StopSetpoint: null setpoint, motors off
-            modes, kind = (MODE_DISABLE,) * 4, KIND_STOP
+        modes, kind = _STREAM_SETPOINT[type(cmd)](ff, cmd)
         fi[I_MODE_X], fi[I_MODE_Y], fi[I_MODE_Z], fi[I_MODE_YAW] = modes
         fi[I_MODE_RP] = MODE_DISABLE
         fi[I_SP_KIND] = kind
         ff[F_SP_TIME] = now
         fi[I_PRIORITY] = PRIO_STREAM
         fi[I_HL_STATE] = HL_IDLE  # a streaming setpoint stops the high-level planner
+
+    def _upload_command(
+        self, drone: int, cmd: UploadTrajectory, now: float, est: np.ndarray
+    ) -> None:
+        self._upload(drone, cmd)  # memory writes are taken even when locked
 
     def _upload(self, drone: int, cmd: UploadTrajectory) -> None:
         tid = cmd.trajectory_id
@@ -1275,3 +1286,61 @@ class Firmware:
                 f"Firmware.reset: {name} must be finite with shape {shape}, got {arr.shape}"
             )
         return arr.copy()
+
+
+# ----------------------------------------------------------------------------------------
+# command intake: one table per consumer (mapf_envs.commands.Dispatch)
+
+
+def _position_fields(ff: np.ndarray, cmd: PositionSetpoint):
+    ff[F_SP_POS : F_SP_POS + 3] = (cmd.x, cmd.y, cmd.z)
+    ff[F_SP_YAW] = cmd.yaw
+    return (MODE_ABS, MODE_ABS, MODE_ABS, MODE_ABS), KIND_POSITION
+
+
+def _velocity_fields(ff: np.ndarray, cmd: VelocitySetpoint):
+    ff[F_SP_VEL : F_SP_VEL + 3] = (cmd.vx, cmd.vy, cmd.vz)
+    ff[F_SP_YAWRATE] = cmd.yaw_rate
+    return (MODE_VELOCITY,) * 4, KIND_VELOCITY
+
+
+def _full_state_fields(ff: np.ndarray, cmd: FullStateSetpoint):
+    ff[F_SP_POS : F_SP_POS + 3] = cmd.pos
+    ff[F_SP_VEL : F_SP_VEL + 3] = cmd.vel
+    ff[F_SP_ACC : F_SP_ACC + 3] = cmd.acc
+    ff[F_SP_YAW] = cmd.yaw
+    return (MODE_ABS, MODE_ABS, MODE_ABS, MODE_ABS), KIND_FULLSTATE
+
+
+def _stop_fields(ff: np.ndarray, cmd: StopSetpoint):
+    return (MODE_DISABLE,) * 4, KIND_STOP  # the null setpoint: motors off
+
+
+#: streaming setpoint type -> writes its fields into the drone's float state, returns
+#: (modes x, y, z, yaw; setpoint kind)
+_STREAM_SETPOINT = {
+    PositionSetpoint: _position_fields,
+    VelocitySetpoint: _velocity_fields,
+    FullStateSetpoint: _full_state_fields,
+    StopSetpoint: _stop_fields,
+}
+
+
+def _refuse_rpm(fw: Firmware, drone: int, cmd: RpmSetpoint, now: float, est) -> None:
+    raise ValueError("Firmware.submit: RpmSetpoint bypasses the firmware (Fleet.send takes it)")
+
+
+_FIRMWARE_INTAKE: Dispatch = Dispatch(
+    "Firmware.submit",
+    {
+        Takeoff: Firmware._takeoff,
+        Land: Firmware._land,
+        GoTo: Firmware._goto,
+        HighLevelStop: Firmware._hl_stop,
+        StartTrajectory: Firmware._start_trajectory,
+        UploadTrajectory: Firmware._upload_command,
+        NotifyStop: Firmware._notify_stop,
+        **group(tuple(_STREAM_SETPOINT), Firmware._stream),
+        RpmSetpoint: _refuse_rpm,
+    },
+)

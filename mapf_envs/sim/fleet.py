@@ -41,7 +41,6 @@ into different ``step()`` calls gives the same result too.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -49,17 +48,21 @@ from numba import prange, types
 from numba.experimental import structref
 
 from mapf_envs.commands import (
+    Dispatch,
     FullStateSetpoint,
     GoTo,
     HighLevelStop,
     Land,
     NotifyStop,
     PositionSetpoint,
+    RpmSetpoint,
     StartTrajectory,
     StopSetpoint,
     Takeoff,
     UploadTrajectory,
     VelocitySetpoint,
+    goto_peak_speed,
+    group,
 )
 from mapf_envs.sim.firmware import (
     MOTOR_POSITIONS,
@@ -87,85 +90,10 @@ from mapf_envs.sim.positioning import (
     write_estimate,
     write_estimate_range,
 )
+from mapf_envs.vehicle import Estimate, FleetLimits, FleetStatus, State
 from planners.jitcache import njit
 
-_COMMAND_TYPES = (
-    Takeoff,
-    Land,
-    GoTo,
-    HighLevelStop,
-    UploadTrajectory,
-    StartTrajectory,
-    PositionSetpoint,
-    VelocitySetpoint,
-    FullStateSetpoint,
-    StopSetpoint,
-    NotifyStop,
-)
-
-
-@dataclass(frozen=True)
-class FleetLimits:
-    """Limits ``Fleet.send`` enforces (ValueError beyond them). SI units."""
-
-    max_duration: float = 60.0
-    """s, longest Takeoff / Land / GoTo duration."""
-    max_speed: float = 3.0
-    """m/s: VelocitySetpoint / FullStateSetpoint speed, and a GoTo's peak speed
-    (2.1875 D / T, or D / T when linear; D from the current estimated position)."""
-    max_yaw_rate: float = 2.0 * math.pi
-    """rad/s, VelocitySetpoint / FullStateSetpoint yaw rate."""
-    max_acceleration: float = 20.0
-    """m/s^2, FullStateSetpoint acceleration."""
-    max_abs_position: float = 100.0
-    """m, largest |coordinate| of a position target (|offset| for relative GoTo)."""
-    max_height: float = 10.0
-    """m, Takeoff / Land heights must lie in [0, max_height]."""
-
-
-@dataclass(frozen=True)
-class State:
-    """Ground truth of N drones: ``pos`` (N,3) m, ``vel`` (N,3) m/s world, ``quat`` (N,4)
-    (x, y, z, w) body -> world, ``omega`` (N,3) rad/s body frame."""
-
-    pos: np.ndarray
-    vel: np.ndarray
-    quat: np.ndarray
-    omega: np.ndarray
-
-
-@dataclass(frozen=True)
-class Estimate:
-    """What the onboard estimator reports (the firmware's input): ``pos`` (N,3) m and
-    ``vel`` (N,3) m/s from the positioning model; ``quat`` (N,4) and ``omega`` (N,3) body
-    rates from the truth (see :mod:`~mapf_envs.sim.positioning`)."""
-
-    pos: np.ndarray
-    vel: np.ndarray
-    quat: np.ndarray
-    omega: np.ndarray
-
-
-@dataclass(frozen=True)
-class FleetStatus:
-    """Per-drone status (arrays of length N)."""
-
-    motors_on: np.ndarray
-    """bool: any motor commanded above 0 (firmware, or the rpm path)."""
-    locked: np.ndarray
-    """bool: firmware locked (watchdog timeout or crash; needs a new Fleet)."""
-    crashed: np.ndarray
-    """bool"""
-    crash_reason: tuple[str, ...]
-    """'' or one of 'floor', 'obstacle', 'drone', 'arena', 'numeric'."""
-    crash_time: np.ndarray
-    """s, NaN while not crashed."""
-    crash_other: np.ndarray
-    """int, the drone or obstacle index that was hit, -1 otherwise."""
-    contacts: np.ndarray
-    """uint8 bitmask of the current contacts: 1 floor, 2 obstacle, 4 drone."""
-    rpm_mode: np.ndarray
-    """bool: driven by ``set_rpm`` (firmware bypassed)."""
+__all__ = ["Estimate", "Fleet", "FleetLimits", "FleetStatus", "State"]
 
 
 # ----------------------------------------------------------------------------------------
@@ -579,49 +507,21 @@ class Fleet:
         return int(drone)
 
     def _check_command(self, drone: int, cmd) -> None:
-        lim = self.limits
-        name = type(cmd).__name__
-        if not isinstance(cmd, _COMMAND_TYPES):
-            raise ValueError(f"drone {drone}: unknown command type {name}")
-
-        def bad(msg: str) -> ValueError:
-            return ValueError(f"drone {drone}: {name} {msg}")
-
-        if isinstance(cmd, (Takeoff, Land, GoTo)) and cmd.duration > lim.max_duration:
-            raise bad(f"duration {cmd.duration} s exceeds max_duration {lim.max_duration} s")
-        if isinstance(cmd, (Takeoff, Land)) and not 0.0 <= cmd.height <= lim.max_height:
-            raise bad(f"height {cmd.height} m outside [0, {lim.max_height}] m")
-        if isinstance(cmd, GoTo):
-            target = np.array([cmd.x, cmd.y, cmd.z])
-            if np.any(np.abs(target) > lim.max_abs_position):
-                raise bad(f"target beyond max_abs_position {lim.max_abs_position} m")
-            dist = float(np.linalg.norm(target if cmd.relative else target - self._est[drone, 0:3]))
-            peak = (1.0 if cmd.linear else 2.1875) * dist / cmd.duration
-            if peak > lim.max_speed:
-                raise bad(f"peak speed {peak:.2f} m/s exceeds max_speed {lim.max_speed} m/s")
-        if isinstance(cmd, PositionSetpoint):
-            if max(abs(cmd.x), abs(cmd.y), abs(cmd.z)) > lim.max_abs_position:
-                raise bad(f"target beyond max_abs_position {lim.max_abs_position} m")
-        if isinstance(cmd, VelocitySetpoint):
-            if math.sqrt(cmd.vx**2 + cmd.vy**2 + cmd.vz**2) > lim.max_speed:
-                raise bad(f"speed exceeds max_speed {lim.max_speed} m/s")
-            if abs(cmd.yaw_rate) > lim.max_yaw_rate:
-                raise bad(f"yaw rate exceeds max_yaw_rate {lim.max_yaw_rate} rad/s")
-        if isinstance(cmd, FullStateSetpoint):
-            if max(abs(v) for v in cmd.pos) > lim.max_abs_position:
-                raise bad(f"position beyond max_abs_position {lim.max_abs_position} m")
-            if math.sqrt(sum(v * v for v in cmd.vel)) > lim.max_speed:
-                raise bad(f"speed exceeds max_speed {lim.max_speed} m/s")
-            if math.sqrt(sum(v * v for v in cmd.acc)) > lim.max_acceleration:
-                raise bad(f"acceleration exceeds max_acceleration {lim.max_acceleration} m/s^2")
-            if max(abs(cmd.roll_rate), abs(cmd.pitch_rate), abs(cmd.yaw_rate)) > lim.max_yaw_rate:
-                raise bad(f"body rate exceeds max_yaw_rate {lim.max_yaw_rate} rad/s")
+        """ValueError naming the drone and the command when ``cmd`` is of no command type
+        or exceeds a limit of :class:`FleetLimits` (or the rotors' speed range)."""
+        if not _FLEET_INTAKE.handles(cmd):
+            raise ValueError(f"drone {drone}: unknown command type {type(cmd).__name__}")
+        check, _ = _FLEET_INTAKE[cmd]
+        msg = check(self, drone, cmd)
+        if msg:
+            raise ValueError(f"drone {drone}: {type(cmd).__name__} {msg}")
 
     def send(self, commands: dict) -> None:
         """Submit ``{drone_id: command}`` at the current time (all validated first).
 
-        A drone driven by ``set_rpm`` returns to firmware control when it gets a command.
-        Commands to locked or crashed drones are refused by the firmware (its ``events``).
+        A drone driven by rotor speeds (:class:`~mapf_envs.commands.RpmSetpoint` or
+        ``set_rpm``) returns to firmware control when it gets any other command. Commands
+        to locked or crashed drones are refused by the firmware (its ``events``).
         """
         if not isinstance(commands, dict):
             raise ValueError(f"send() takes a dict {{drone_id: command}}, got {type(commands)}")
@@ -631,8 +531,15 @@ class Fleet:
             self._check_command(i, cmd)
             checked.append((i, cmd))
         for i, cmd in checked:
-            self._rpm_mode[i] = False
-            self.firmware.submit(i, cmd, self.time, self._est)
+            _FLEET_INTAKE[cmd][1](self, i, cmd)
+
+    def _to_firmware(self, i: int, cmd) -> None:
+        self._rpm_mode[i] = False
+        self.firmware.submit(i, cmd, self.time, self._est)
+
+    def _to_rotors(self, i: int, cmd: RpmSetpoint) -> None:
+        self._rpm_mode[i] = True
+        self._rpm_override[i] = cmd.rpm
 
     def set_rpm(self, rpm: dict) -> None:
         """Low-level path: ``{drone_id: (4,) rpm}`` rotor-speed commands for M1..M4 that
@@ -640,6 +547,7 @@ class Fleet:
         ``{drone_id: None}`` to hand the drone back to the firmware. Speeds must lie in
         [0, params.max_rpm] (19487 rpm, the 0.12 N motor limit). The firmware keeps
         ticking meanwhile (its watchdog may lock it: a drone handed back may be locked).
+        The same as sending :class:`~mapf_envs.commands.RpmSetpoint` commands.
         """
         if not isinstance(rpm, dict):
             raise ValueError("set_rpm() takes a dict {drone_id: (4,) rpm or None}")
@@ -652,15 +560,14 @@ class Fleet:
             arr = np.asarray(value, dtype=float)
             if arr.shape != (4,) or not np.all(np.isfinite(arr)):
                 raise ValueError(f"drone {i}: rpm must be 4 finite values, got {value!r}")
-            if np.any(arr < 0.0) or np.any(arr > self.params.max_rpm):
-                raise ValueError(f"drone {i}: rpm outside [0, {self.params.max_rpm:.0f}]")
-            checked.append((i, arr))
-        for i, arr in checked:
-            if arr is None:
+            if _rpm_range_error(self, arr):
+                raise ValueError(f"drone {i}: {_rpm_range_error(self, arr)}")
+            checked.append((i, RpmSetpoint(*(float(v) for v in arr))))
+        for i, cmd in checked:
+            if cmd is None:
                 self._rpm_mode[i] = False
             else:
-                self._rpm_mode[i] = True
-                self._rpm_override[i] = arr
+                self._to_rotors(i, cmd)
 
     # ------------------------------------------------------------------ time
     def steps_for(self, seconds: float) -> int:
@@ -781,3 +688,99 @@ class Fleet:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+# ----------------------------------------------------------------------------------------
+# command intake: one table, command type -> (check, apply). A check returns '' or what is
+# wrong (the caller prefixes "drone i: <Command>").
+
+
+def _no_check(fleet: Fleet, drone: int, cmd) -> str:
+    return ""
+
+
+def _duration_error(lim: FleetLimits, cmd) -> str:
+    if cmd.duration > lim.max_duration:
+        return f"duration {cmd.duration} s exceeds max_duration {lim.max_duration} s"
+    return ""
+
+
+def _check_vertical(fleet: Fleet, drone: int, cmd: Takeoff | Land) -> str:
+    lim = fleet.limits
+    msg = _duration_error(lim, cmd)
+    if not msg and not 0.0 <= cmd.height <= lim.max_height:
+        msg = f"height {cmd.height} m outside [0, {lim.max_height}] m"
+    return msg
+
+
+def _check_goto(fleet: Fleet, drone: int, cmd: GoTo) -> str:
+    lim = fleet.limits
+    msg = _duration_error(lim, cmd)
+    if msg:
+        return msg
+    target = np.array([cmd.x, cmd.y, cmd.z])
+    if np.any(np.abs(target) > lim.max_abs_position):
+        return f"target beyond max_abs_position {lim.max_abs_position} m"
+    dist = float(np.linalg.norm(target if cmd.relative else target - fleet._est[drone, 0:3]))
+    peak = goto_peak_speed(dist, cmd.duration, cmd.linear)
+    if peak > lim.max_speed:
+        return f"peak speed {peak:.2f} m/s exceeds max_speed {lim.max_speed} m/s"
+    return ""
+
+
+def _check_position(fleet: Fleet, drone: int, cmd: PositionSetpoint) -> str:
+    lim = fleet.limits
+    if max(abs(cmd.x), abs(cmd.y), abs(cmd.z)) > lim.max_abs_position:
+        return f"target beyond max_abs_position {lim.max_abs_position} m"
+    return ""
+
+
+def _check_velocity(fleet: Fleet, drone: int, cmd: VelocitySetpoint) -> str:
+    lim = fleet.limits
+    if math.sqrt(cmd.vx**2 + cmd.vy**2 + cmd.vz**2) > lim.max_speed:
+        return f"speed exceeds max_speed {lim.max_speed} m/s"
+    if abs(cmd.yaw_rate) > lim.max_yaw_rate:
+        return f"yaw rate exceeds max_yaw_rate {lim.max_yaw_rate} rad/s"
+    return ""
+
+
+def _check_full_state(fleet: Fleet, drone: int, cmd: FullStateSetpoint) -> str:
+    lim = fleet.limits
+    if max(abs(v) for v in cmd.pos) > lim.max_abs_position:
+        return f"position beyond max_abs_position {lim.max_abs_position} m"
+    if math.sqrt(sum(v * v for v in cmd.vel)) > lim.max_speed:
+        return f"speed exceeds max_speed {lim.max_speed} m/s"
+    if math.sqrt(sum(v * v for v in cmd.acc)) > lim.max_acceleration:
+        return f"acceleration exceeds max_acceleration {lim.max_acceleration} m/s^2"
+    if max(abs(cmd.roll_rate), abs(cmd.pitch_rate), abs(cmd.yaw_rate)) > lim.max_yaw_rate:
+        return f"body rate exceeds max_yaw_rate {lim.max_yaw_rate} rad/s"
+    return ""
+
+
+def _rpm_range_error(fleet: Fleet, rpm) -> str:
+    arr = np.asarray(rpm, dtype=float)
+    if np.any(arr < 0.0) or np.any(arr > fleet.params.max_rpm):
+        return f"rpm outside [0, {fleet.params.max_rpm:.0f}]"
+    return ""
+
+
+def _check_rpm(fleet: Fleet, drone: int, cmd: RpmSetpoint) -> str:
+    return _rpm_range_error(fleet, cmd.rpm)
+
+
+_FLEET_INTAKE: Dispatch[tuple] = Dispatch(
+    "Fleet.send",
+    {
+        Takeoff: (_check_vertical, Fleet._to_firmware),
+        Land: (_check_vertical, Fleet._to_firmware),
+        GoTo: (_check_goto, Fleet._to_firmware),
+        PositionSetpoint: (_check_position, Fleet._to_firmware),
+        VelocitySetpoint: (_check_velocity, Fleet._to_firmware),
+        FullStateSetpoint: (_check_full_state, Fleet._to_firmware),
+        RpmSetpoint: (_check_rpm, Fleet._to_rotors),
+        **group(
+            (HighLevelStop, UploadTrajectory, StartTrajectory, StopSetpoint, NotifyStop),
+            (_no_check, Fleet._to_firmware),
+        ),
+    },
+)
