@@ -265,9 +265,9 @@ def test_set_rpm_bypasses_firmware():
     assert fleet.status().rpm_mode[0] and not fleet.status().motors_on[0]
 
 
-def test_pybullet_time_partition_and_bundle_reuse():
-    """pybullet backend: one 0.4 s call == many short calls (the step kernels' argument
-    bundle is built once and reused), bit for bit."""
+def test_pybullet_time_partition():
+    """pybullet backend: one 0.4 s call == many short calls (the step kernels' SimState is
+    built once and reused), bit for bit."""
 
     def fly(chunks):
         fleet = Fleet(4, physics="pybullet", localization="lps", seed=3, hovering=True)
@@ -283,3 +283,40 @@ def test_pybullet_time_partition_and_bundle_reuse():
     b = fly([0.002] * 50 + [0.1, 0.2])
     for x, y in zip(a, b, strict=True):
         assert np.array_equal(x, y)
+
+
+def _fly_worlds(fleet: Fleet) -> None:
+    n = fleet.n
+    fleet.send({i: Takeoff(0.4, 0.8) for i in range(n)})
+    fleet.step(1.0)
+    fleet.send({i: GoTo(0.6, 0.0, 0.0, 0.0, duration=1.2, relative=True) for i in range(n)})
+    fleet.step(1.6)
+
+
+def test_worlds_have_their_own_obstacles_and_arenas():
+    """B worlds in one compiled call, each with its own boxes and arena; each world flies
+    bit for bit as a one-world Fleet with the same obstacles and arena."""
+    starts = np.array([[0.5, 0.5, 0.0], [1.5, 0.5, 0.0]])
+    box = np.array([[[0.85, 0.3, 0.0], [1.0, 0.7, 1.5]]])
+    boxes = [box, np.zeros((0, 2, 3)), box + [0.0, 5.0, 0.0]]  # world 2's box is far away
+    big = ((-1.0, -1.0, -0.1), (5.0, 5.0, 3.0))
+    arenas = np.array([big, big, ((0.0, 0.0, -0.1), (1.9, 2.0, 2.0))])
+    batch = Fleet(6, physics="numpy", localization="perfect", starts=np.tile(starts, (3, 1)),
+                  obstacles=boxes, arena=arenas, n_worlds=3, parallel=False)  # fmt: skip
+    _fly_worlds(batch)
+    st = batch.status()
+    assert st.crash_reason == ("obstacle", "", "", "", "", "arena")
+    assert st.crash_other[0] == 0  # the box's index within its world
+    for w in range(3):
+        one = Fleet(2, physics="numpy", localization="perfect", starts=starts,
+                    obstacles=boxes[w], arena=arenas[w])  # fmt: skip
+        _fly_worlds(one)
+        assert np.array_equal(one.truth().pos, batch.truth().pos[2 * w : 2 * w + 2])
+        assert one.status().crash_reason == st.crash_reason[2 * w : 2 * w + 2]
+
+
+def test_per_world_obstacles_need_one_entry_per_world():
+    with pytest.raises(ValueError, match="one per world"):
+        Fleet(4, physics="numpy", n_worlds=2, obstacles=[np.zeros((0, 2, 3))] * 3)
+    with pytest.raises(ValueError, match="arena per world"):
+        Fleet(4, physics="numpy", n_worlds=2, arena=np.zeros((3, 2, 3)))

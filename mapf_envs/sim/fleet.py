@@ -19,7 +19,8 @@ downwash, gravity) -> integration and contacts (numba, or PyBullet).
 (no return to Python; the positioning noise for the block is drawn beforehand from the
 fleet's Generator). ``n_worlds > 1`` (numpy only) splits the drones into that many
 independent worlds of ``n_drones // n_worlds`` drones each (downwash and drone contacts
-stay inside a world; obstacles and arena are shared): many worlds stepped together.
+stay inside a world; each world may have its own obstacles and arena): B worlds of N
+drones step in one compiled call (:mod:`~mapf_envs.sim.step`).
 ``physics="pybullet"``: per step one numba call (estimate, firmware, motors, forces) and
 the per-body PyBullet calls (see :mod:`~mapf_envs.sim.physics_pybullet`). Both backends
 integrate identically: same commands give the same trajectories (tested: < 1e-6 m over a
@@ -105,8 +106,12 @@ class Fleet:
         seed: seed of the one ``numpy.random.Generator`` all noise comes from.
         starts: (N, 3) m start positions (default: :func:`default_starts`). Drones on the
             floor rest with their centre at half the collision height (0.0125 m).
-        obstacles: (M, 2, 3) axis-aligned boxes (min corner, max corner), m.
-        arena: optional ((xmin, ymin, zmin), (xmax, ymax, zmax)); leaving it is a crash.
+        obstacles: (M, 2, 3) axis-aligned boxes (min corner, max corner), m, shared by all
+            worlds; or per world a sequence of ``n_worlds`` box arrays (M_w, 2, 3) (or one
+            (n_worlds, M, 2, 3) array). A crash's ``crash_other`` counts boxes within the
+            drone's world.
+        arena: optional ((xmin, ymin, zmin), (xmax, ymax, zmax)), or (n_worlds, 2, 3) one
+            per world; leaving it is a crash.
         effects, params, lps, firmware, limits: configuration dataclasses.
         hovering: start airborne at ``starts``, rotors at hover speed, the high-level
             commander holding position (else on the floor, motors off).
