@@ -189,6 +189,8 @@ class StartTrajectory:
     relative: bool = False
     reversed: bool = False
     group_mask: int = 0
+    relative_yaw: bool = False
+    """with ``relative``: also turn the trajectory about z so it starts at the current yaw"""
 
     def __post_init__(self) -> None:
         _check_finite(self)

@@ -559,3 +559,112 @@ def test_firmware_tick_is_callable_from_njit_and_matches_python_ticks() -> None:
     for name in a.state.dtype.names:  # events: b's were collected by tick()
         if name != "events":  # times: t accumulated by += in _fused, k * dt in tick()
             np.testing.assert_allclose(a.state[name], b.state[name], atol=1e-9, err_msg=name)
+
+
+# ----------------------------------------------------------------- fidelity fixes (issue 13)
+def _ticks(fw: Firmware, est: np.ndarray, k0: int, k1: int) -> np.ndarray:
+    """Ticks k0 .. k1 - 1 (at k DT); returns the PWM of the last one."""
+    pwm = np.zeros((fw.n, 4))
+    for k in range(k0, k1):
+        pwm = fw.tick(k * DT, est)
+    return pwm
+
+
+def test_goto_replanned_in_flight_starts_from_the_body_yaw_rate() -> None:
+    """planner.c plan_go_to_from: the new yaw polynomial starts at omega.z = z_body.z dyaw."""
+    fw = Firmware(1)
+    est = hover_est(1)
+    fw.reset(est[:, 0:3], flying=[True])
+    fw.submit(0, GoTo(1.5, 0.0, 1.0, 1.0, duration=1.0), 0.0, est)
+    _ticks(fw, est, 0, 100)
+    now = 0.2
+    old = fw.state["plan_coef"][0].copy()
+    ev = fw.plan_eval(0, now)
+    dyaw = np.polynomial.polynomial.polyval(now, np.polynomial.polynomial.polyder(old[3]))
+    tz = ev[8] + 9.81
+    zb = tz / math.sqrt(ev[6] ** 2 + ev[7] ** 2 + tz**2)
+    assert zb < 0.99
+    fw.submit(0, GoTo(0.5, 0.5, 1.0, 1.0, duration=1.0), now, est)
+    assert fw.state["plan_coef"][0, 3, 1] == pytest.approx(zb * dyaw, rel=1e-12)
+
+
+def test_land_and_takeoff_plan_from_the_setpoint_saved_at_the_last_hl_tick() -> None:
+    """crtp_commander_high_level.c land2/takeoff2: from the saved pos/yaw, not the plan now."""
+    fw = Firmware(1)
+    est = hover_est(1)
+    fw.reset(est[:, 0:3], flying=[True])
+    fw.submit(0, GoTo(1.0, 0.0, 1.0, 0.0, duration=1.0), 0.0, est)
+    _ticks(fw, est, 0, 253)  # the last HL tick ran at 0.500 s, the last tick at 0.504 s
+    at_tick = fw.plan_eval(0, 0.500)[0:3]
+    later = fw.plan_eval(0, 0.505)[0:3]
+    assert abs(later[0] - at_tick[0]) > 0.004  # ~1.1 m/s for 5 ms
+    fw.submit(0, Land(0.0, 2.0), 0.505, est)
+    np.testing.assert_allclose(fw.plan_eval(0, 0.505)[0:3], at_tick, atol=1e-12)
+    # takeoff from the ground: from the estimate of the last HL tick
+    fw2 = Firmware(1)
+    ground = hover_est(1, (0.3, 0.2, 0.0))
+    _ticks(fw2, ground, 0, 3)  # HL tick 0 saves (0.3, 0.2, 0)
+    moved = hover_est(1, (0.4, 0.2, 0.0))
+    fw2.submit(0, Takeoff(1.0, 2.0), 3 * DT, moved)
+    np.testing.assert_allclose(fw2.plan_eval(0, 3 * DT)[0:2], [0.3, 0.2], atol=1e-12)
+
+
+def test_motors_off_in_the_tick_the_landing_ends() -> None:
+    """planner.c plan_current_goal: the planner is stopped in that tick -> null setpoint."""
+    fw = Firmware(1)
+    est = hover_est(1, (0.0, 0.0, 0.3))
+    fw.reset(est[:, 0:3], flying=[True])
+    fw.submit(0, Land(0.0, 0.5), 0.0, est)
+    for k in range(400):
+        pwm = fw.tick(k * DT, est)
+        if any("landed" in e[2] for e in fw.events):
+            break
+    else:
+        raise AssertionError("no landing")
+    assert k * DT == pytest.approx(0.5)
+    np.testing.assert_array_equal(pwm, 0.0)
+    assert not fw.motors_on[0]
+
+
+def test_controller_reset_zeroes_the_derivative_filters() -> None:
+    """position_controller_pid.c: a controller reset re-initialises the derivative filters."""
+    fw = Firmware(1)
+    est = hover_est(1)
+    fw.reset(est[:, 0:3], flying=[True])
+    for k in range(6):  # position loop at ticks 0 and 5, the estimate moving
+        est[0, 0:3] += 0.01
+        est[0, 3:6] = 0.3
+        fw.tick(k * DT, est)
+    pos_pids = slice(fwm.PID_X, fwm.PID_VZ + 1)
+    assert np.abs(fw.state["pid_lpf1"][0, pos_pids]).max() > 0.0
+    fw.submit(0, VelocitySetpoint(0.1, 0.0, 0.0, 0.0), 6 * DT, est)
+    fw.tick(6 * DT, est)  # modes change -> reset; no position loop at tick 6
+    np.testing.assert_array_equal(fw.state["pid_lpf1"][0, pos_pids], 0.0)
+    np.testing.assert_array_equal(fw.state["pid_lpf2"][0, pos_pids], 0.0)
+
+
+def test_vertical_velocity_output_limit_is_the_integer_divided_one() -> None:
+    """position_controller_pid.c: outputLimit = UINT16_MAX / 2 / thrustScale = 32767 / 1000."""
+    cfg = fwm.config_record(FirmwareConfig())[0]
+    assert cfg["o_limit"][fwm.PID_VZ] == 32.767
+
+
+def test_start_trajectory_relative_yaw() -> None:
+    """planner.c plan_start_trajectory: relative_yaw turns the trajectory to the current yaw."""
+    line = PolyPiece(1.0, ((0.0, 1.0) + (0.0,) * 6, (0.0,) * 8, (0.0,) * 8, (0.0,) * 8))
+    start = np.array([[0.5, 0.5, 1.0]])
+    out = []
+    for relative_yaw in (False, True):
+        fw = Firmware(1)
+        fw.reset(start, yaw=[1.0], flying=[True])
+        est = hover_est(1, (0.5, 0.5, 1.0))
+        est[0, 8] = 1.0
+        fw.submit(0, UploadTrajectory(0, (line,)), 0.0, est)
+        cmd = StartTrajectory(0, relative=True, relative_yaw=relative_yaw)
+        fw.submit(0, cmd, 0.0, est)
+        out.append(fw.plan_eval(0, 0.5))
+    np.testing.assert_allclose(out[0][0:3], [1.0, 0.5, 1.0], atol=1e-12)
+    assert out[0][9] == pytest.approx(0.0)
+    np.testing.assert_allclose(out[1][0:3], [0.5 + 0.5 * math.cos(1.0), 0.5 + 0.5 * math.sin(1.0),
+                                             1.0], atol=1e-12)  # fmt: skip
+    assert out[1][9] == pytest.approx(1.0)

@@ -77,7 +77,8 @@ def test_goto_with_nonzero_start_state() -> None:
     np.testing.assert_allclose(ev[3:6], vel0)
     np.testing.assert_allclose(ev[6:9], acc0)
     assert ev[9] == pytest.approx(0.1)
-    assert ev[10] == pytest.approx(0.2)
+    tz = acc0[2] + hp.GRAV  # the yaw rate is the body rate z_body.z * d(yaw)/dt
+    assert ev[10] == pytest.approx(0.2 * tz / math.sqrt(acc0[0] ** 2 + tz**2))
     hp.piece_eval(out, 2.0, 2.0, ev)
     np.testing.assert_allclose(ev[0:3], [3.0, 1.0, 1.0], atol=1e-12)
     np.testing.assert_allclose(ev[3:9], 0.0, atol=1e-12)
@@ -154,31 +155,31 @@ def test_trajectory_eval_forward_scaled_reversed() -> None:
     coeffs, durs = _two_piece_traj()
     ev = np.zeros(11)
     z3 = np.zeros(3)
-    hp.trajectory_eval(coeffs, durs, 0, 2, 0.5, 1.0, False, z3, ev)
+    hp.trajectory_eval(coeffs, durs, 0, 2, 0.5, 1.0, False, z3, 0.0, ev)
     np.testing.assert_allclose(ev[0:3], [0.5, 0.0, 1.0])
     np.testing.assert_allclose(ev[3:6], [1.0, 0.0, 0.0])
-    hp.trajectory_eval(coeffs, durs, 0, 2, 2.0, 1.0, False, z3, ev)
+    hp.trajectory_eval(coeffs, durs, 0, 2, 2.0, 1.0, False, z3, 0.0, ev)
     np.testing.assert_allclose(ev[0:3], [1.0, 1.0, 1.0])
     np.testing.assert_allclose(ev[3:6], [0.0, 1.0, 0.0])
     # time_scale 2: twice as slow, half the velocity
-    hp.trajectory_eval(coeffs, durs, 0, 2, 4.0, 2.0, False, z3, ev)
+    hp.trajectory_eval(coeffs, durs, 0, 2, 4.0, 2.0, False, z3, 0.0, ev)
     np.testing.assert_allclose(ev[0:3], [1.0, 1.0, 1.0])
     np.testing.assert_allclose(ev[3:6], [0.0, 0.5, 0.0])
     assert ev[10] == pytest.approx(0.05)
     # reversed: starts at the end, velocity negated
-    hp.trajectory_eval(coeffs, durs, 0, 2, 0.0, 1.0, True, z3, ev)
+    hp.trajectory_eval(coeffs, durs, 0, 2, 0.0, 1.0, True, z3, 0.0, ev)
     np.testing.assert_allclose(ev[0:3], [1.0, 2.0, 1.0])
-    hp.trajectory_eval(coeffs, durs, 0, 2, 1.0, 1.0, True, z3, ev)
+    hp.trajectory_eval(coeffs, durs, 0, 2, 1.0, 1.0, True, z3, 0.0, ev)
     np.testing.assert_allclose(ev[0:3], [1.0, 1.0, 1.0])  # original time 2 s
     np.testing.assert_allclose(ev[3:6], [0.0, -1.0, 0.0])
-    hp.trajectory_eval(coeffs, durs, 0, 2, 2.5, 1.0, True, z3, ev)
+    hp.trajectory_eval(coeffs, durs, 0, 2, 2.5, 1.0, True, z3, 0.0, ev)
     np.testing.assert_allclose(ev[0:3], [0.5, 0.0, 1.0])
     np.testing.assert_allclose(ev[3:6], [-1.0, 0.0, 0.0])
     # finished: hold end (start if reversed), zero velocity, shift applied
     shift = np.array([0.1, 0.2, 0.3])
-    hp.trajectory_eval(coeffs, durs, 0, 2, 10.0, 1.0, False, shift, ev)
+    hp.trajectory_eval(coeffs, durs, 0, 2, 10.0, 1.0, False, shift, 0.0, ev)
     np.testing.assert_allclose(ev[0:6], [1.1, 2.2, 1.3, 0.0, 0.0, 0.0])
-    hp.trajectory_eval(coeffs, durs, 0, 2, 10.0, 1.0, True, shift, ev)
+    hp.trajectory_eval(coeffs, durs, 0, 2, 10.0, 1.0, True, shift, 0.0, ev)
     np.testing.assert_allclose(ev[0:6], [0.1, 0.2, 1.3, 0.0, 0.0, 0.0])
 
 
@@ -188,3 +189,31 @@ def test_memory_limit() -> None:
     hp.check_memory_fits(31)
     with pytest.raises(ValueError, match="4096 bytes"):
         hp.check_memory_fits(32)
+
+
+def test_yaw_rate_is_the_body_rate_under_lateral_acceleration() -> None:
+    """pptraj.c: omega.z = z_body.z * dyaw, z_body along acceleration + gravity."""
+    out = np.zeros((4, 8))
+    z3 = np.zeros(3)
+    hp.plan_goto_coeffs(out, z3, z3, z3, 0.0, 0.0, np.array([2.0, 0.0, 0.0]), 1.0, 1.0,
+                        False, False)  # fmt: skip
+    ev = np.zeros(11)
+    t = 0.2
+    hp.piece_eval(out, 1.0, t, ev)
+    dyaw = np.polynomial.polynomial.polyval(t, np.polynomial.polynomial.polyder(out[3]))
+    tz = ev[8] + 9.81
+    zb = tz / math.sqrt(ev[6] ** 2 + ev[7] ** 2 + tz**2)
+    assert abs(ev[6]) > 5.0 and zb < 0.9  # strong lateral acceleration
+    assert ev[10] == pytest.approx(zb * dyaw, rel=1e-12)
+
+
+def test_trajectory_relative_yaw_rotates_forwards_only() -> None:
+    coeffs, durs = _two_piece_traj()
+    ev = np.zeros(11)
+    z3 = np.zeros(3)
+    hp.trajectory_eval(coeffs, durs, 0, 2, 0.5, 1.0, False, z3, math.pi / 2, ev)
+    np.testing.assert_allclose(ev[0:3], [0.0, 0.5, 1.0], atol=1e-12)  # x turned into y
+    np.testing.assert_allclose(ev[3:6], [0.0, 1.0, 0.0], atol=1e-12)
+    assert ev[9] == pytest.approx(0.1 + math.pi / 2)
+    hp.trajectory_eval(coeffs, durs, 0, 2, 2.5, 1.0, True, z3, math.pi / 2, ev)
+    np.testing.assert_allclose(ev[0:3], [0.5, 0.0, 1.0])  # reversed: not rotated

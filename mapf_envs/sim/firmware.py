@@ -24,13 +24,18 @@ What is emulated (crazyflie-firmware 2024/2025, default PID controller, CF2 defa
   (the firmware needs a reboot). A new streaming setpoint during level-out recovers.
   After a ``StopSetpoint`` the motors are off, so the watchdog does not lock the drone.
   While the HL is in charge it refreshes the setpoint every 10 ms: never a timeout.
-* **High-level commander** at 100 Hz (see :mod:`mapf_envs.sim.hl_planner`): Takeoff
-  (refused unless the planner is IDLE), Land (refused while already landing; when the
-  landing polynomial ends the planner is IDLE -> null setpoint -> motors off), GoTo
-  (from the current plan state p, v, a, yaw, yaw rate; from the estimate with a = 0 when
-  the planner is idle; ``relative``, ``linear``; shortest yaw), HighLevelStop (IDLE:
-  motors off), UploadTrajectory (4 KiB memory, 132 bytes per poly4d piece, ids 0..9),
-  StartTrajectory (time_scale, relative position shift, reversed; allowed in any state).
+* **High-level commander** at 100 Hz (see :mod:`mapf_envs.sim.hl_planner`). Each tick it
+  saves a "last setpoint" (position, velocity, yaw: the plan's while one runs, else the
+  estimate; a NotifyStop sets it too). Takeoff (refused unless the planner is IDLE) and
+  Land (refused while already landing) plan from that saved position and yaw, not from
+  the instant the command arrives; in the tick the landing polynomial ends the planner is
+  IDLE and writes the null setpoint: motors off in that same tick. GoTo plans from the
+  current plan state p, v, a, yaw and yaw *body* rate (``omega.z = z_body.z * dyaw``), or
+  from the saved setpoint with a = 0 when the planner is idle; ``relative``, ``linear``;
+  shortest yaw. HighLevelStop (IDLE: motors off), UploadTrajectory (4 KiB memory, 132
+  bytes per poly4d piece, ids 0..9), StartTrajectory (time_scale, relative position
+  shift from the saved position, ``relative_yaw`` turn to the saved yaw, reversed;
+  allowed in any state).
 * **Group masks**: drone ``i`` has a group bitmask ``groups[i]`` (default 0: member of no
   group). A HL command with mask m applies when ``m == 0 or (m & groups[i]) != 0``; so
   with the default group 0 only mask-0 ("all") commands reach it, as in the firmware.
@@ -110,11 +115,14 @@ from mapf_envs.commands import (
 )
 from mapf_envs.sim.hl_planner import (
     NUM_TRAJECTORY_DEFINITIONS,
+    body_yaw_rate,
     check_memory_fits,
+    normalize_radians,
     piece_eval,
     pieces_to_arrays,
     plan_goto_coeffs,
     plan_vertical_coeffs,
+    shortest_signed_angle,
     trajectory_eval,
 )
 from mapf_envs.sim.state import FIRMWARE, FIRMWARE_CONFIG, POSITIONING
@@ -286,7 +294,7 @@ def config_record(config: FirmwareConfig) -> np.ndarray:
         (config.pid_z, max(config.vel_max_z, 0.5) * config.vel_max_overhead, pos_hz),
         (config.pid_vx, config.roll_pitch_limit_deg * config.roll_pitch_limit_overhead, pos_hz),
         (config.pid_vy, config.roll_pitch_limit_deg * config.roll_pitch_limit_overhead, pos_hz),
-        (config.pid_vz, PWM_MAX / 2.0 / config.thrust_scale, pos_hz),
+        (config.pid_vz, (int(PWM_MAX) // 2) / config.thrust_scale, pos_hz),  # UINT16_MAX / 2
         (config.pid_roll, 0.0, att_hz),
         (config.pid_pitch, 0.0, att_hz),
         (config.pid_yaw, 0.0, att_hz),
@@ -439,7 +447,9 @@ def _reset_pid(f, k: int, actual: float) -> None:
 
 @njit(cache=True, error_model="numpy")
 def _reset_all_pids(f, est) -> None:
-    """controllerResetAllPids: position/velocity and attitude/rate PIDs, attitude setpoint."""
+    """controllerResetAllPids: position/velocity and attitude/rate PIDs (their derivative
+    low-pass filters' state zeroed too, ``positionControllerResetAllfilters``), attitude
+    setpoint."""
     roll = math.degrees(est[6])
     pitch = -math.degrees(est[7])
     yaw = math.degrees(est[8])
@@ -455,6 +465,9 @@ def _reset_all_pids(f, est) -> None:
     _reset_pid(f, PID_ROLL, roll)
     _reset_pid(f, PID_PITCH, pitch)
     _reset_pid(f, PID_YAW, yaw)
+    for k in range(PID_X, PID_VZ + 1):  # positionControllerResetAllfilters
+        f.pid_lpf1[k] = 0.0
+        f.pid_lpf2[k] = 0.0
     f.att_des[0] = roll
     f.att_des[1] = pitch
 
@@ -472,7 +485,7 @@ def _hl_eval(f, t: float, out) -> bool:
         tid = f.traj_id
         trajectory_eval(f.traj_coef, f.traj_dur, f.traj_table[tid, 0], f.traj_table[tid, 1],
                         t - f.traj_t0, f.traj_scale, f.traj_reversed, f.traj_shift,
-                        out)  # fmt: skip
+                        f.traj_shift_yaw, out)  # fmt: skip
     return True
 
 
@@ -526,7 +539,7 @@ def _plan_eval_scratch(f, t: float) -> None:
         ev[6 + k] = a
     p, v, _ = _poly(c, 3, local)
     ev[9] = p
-    ev[10] = v
+    ev[10] = body_yaw_rate(ev[6], ev[7], ev[8], v)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -556,28 +569,39 @@ def _write_null_setpoint(f, kind: int) -> None:
 
 @njit(cache=True, error_model="numpy")
 def _hl_step(f, est, now: float) -> None:
-    """The HL commander's 100 Hz step: evaluate the plan, end landings, write the setpoint
-    at HL priority when allowed."""
+    """The HL commander's 100 Hz step (``crtpCommanderHighLevelGetSetpoint``): evaluate the
+    plan and end a finished landing; while a plan runs, save its setpoint as the "last
+    setpoint" and write it at HL priority when allowed; once stopped (in the very tick a
+    landing ends), save the estimate instead and write the null setpoint (motors off)."""
     state = f.hl_state
-    if state == HL_IDLE or state == HL_DISABLED:
-        for a in range(3):
-            f.hl_pos[a] = est[a]
-            f.hl_vel[a] = est[3 + a]
-        f.hl_yaw = est[8]
-        if state == HL_IDLE and f.priority <= PRIO_HL:
-            _write_null_setpoint(f, KIND_NULL)
-            f.sp_time = now
-            f.priority = PRIO_HL
-        return
+    if state == HL_FLYING or state == HL_LANDING:
+        if f.hl_type == PLAN_PLANNED:
+            _plan_eval_scratch(f, now)
+        else:  # an uploaded trajectory
+            _hl_eval(f, now, f.ev)
+        if state == HL_LANDING and now - f.plan_t0 >= f.plan_dur:
+            f.hl_state = HL_IDLE  # plan_current_goal: the planner is stopped from now on
+            f.events |= EV_LANDED
+            f.event_time = now
+            state = HL_IDLE
+        else:
+            _write_plan_setpoint(f, now)
+            return
+    for a in range(3):
+        f.hl_pos[a] = est[a]
+        f.hl_vel[a] = est[3 + a]
+    f.hl_yaw = est[8]
+    if state == HL_IDLE and f.priority <= PRIO_HL:
+        _write_null_setpoint(f, KIND_NULL)
+        f.sp_time = now
+        f.priority = PRIO_HL
+
+
+@njit(cache=True, error_model="numpy")
+def _write_plan_setpoint(f, now: float) -> None:
+    """Save the plan evaluation ``f.ev`` as the HL's last setpoint and, at HL priority,
+    make it the stored setpoint."""
     ev = f.ev
-    if f.hl_type == PLAN_PLANNED:
-        _plan_eval_scratch(f, now)
-    else:  # an uploaded trajectory
-        _hl_eval(f, now, ev)
-    if state == HL_LANDING and now - f.plan_t0 >= f.plan_dur:
-        f.hl_state = HL_IDLE
-        f.events |= EV_LANDED
-        f.event_time = now
     for a in range(3):
         f.hl_pos[a] = ev[a]
         f.hl_vel[a] = ev[3 + a]
@@ -982,13 +1006,22 @@ class Firmware:
         return True
 
     def _start_state(self, drone: int, now: float, est: np.ndarray):
-        """(pos, vel, acc, yaw, yaw_rate) a new plan starts from: the plan at ``now``, or the
-        estimate (acceleration and yaw rate 0) when the planner is idle or disabled."""
+        """(pos, vel, acc, yaw, yaw_rate) a go_to starts from: the plan at ``now`` (its yaw
+        rate the body rate), or, when the planner is idle or disabled, the HL's saved last
+        setpoint (``crtp_commander_high_level.c`` ``go_to``: the estimate at the latest
+        100 Hz tick or a NotifyStop) with acceleration and yaw rate 0."""
         ev = self.plan_eval(drone, now)
         if ev is None:
-            e = est[drone]
-            return e[0:3].copy(), e[3:6].copy(), np.zeros(3), float(e[8]), 0.0
+            pos, yaw = self._saved_setpoint(drone)
+            return pos, self.state["hl_vel"][drone].copy(), np.zeros(3), yaw, 0.0
         return ev[0:3], ev[3:6], ev[6:9], float(ev[9]), float(ev[10])
+
+    def _saved_setpoint(self, drone: int) -> tuple[np.ndarray, float]:
+        """(position m, yaw rad) the HL saved at its latest 100 Hz tick (the plan's setpoint
+        while flying, else the estimate; a NotifyStop sets it too): what takeoff, land
+        and start_trajectory plan from in the firmware."""
+        f = self.state[drone]
+        return f["hl_pos"].copy(), float(f["hl_yaw"])
 
     def _set_plan(self, drone: int, now: float, duration: float, state: int) -> None:
         f = self.state[drone]
@@ -1005,7 +1038,7 @@ class Firmware:
         if not self._accepts(drone, cmd, now, masked=True):
             return
         state = int(self.state["hl_state"][drone])
-        pos, vel, acc, yaw, yaw_rate = self._start_state(drone, now, est)
+        pos, yaw = self._saved_setpoint(drone)
         if state != HL_IDLE:
             self.events.append(
                 (now, drone, f"Takeoff refused: planner is {_HL_STATE_NAMES[state]}, not IDLE")
@@ -1020,7 +1053,7 @@ class Firmware:
         if not self._accepts(drone, cmd, now, masked=True):
             return
         state = int(self.state["hl_state"][drone])
-        pos, vel, acc, yaw, yaw_rate = self._start_state(drone, now, est)
+        pos, yaw = self._saved_setpoint(drone)
         if state == HL_LANDING:
             self.events.append((now, drone, "Land refused: already landing"))
             return
@@ -1054,7 +1087,7 @@ class Firmware:
     ) -> None:
         if not self._accepts(drone, cmd, now, masked=True):
             return
-        pos, vel, acc, yaw, yaw_rate = self._start_state(drone, now, est)
+        pos, yaw = self._saved_setpoint(drone)
         f = self.state[drone]
         tid = cmd.trajectory_id
         if tid >= NUM_TRAJECTORY_DEFINITIONS or f["traj_table"][tid, 1] == 0:
@@ -1063,6 +1096,7 @@ class Firmware:
             )
             return
         f["traj_shift"] = 0.0
+        f["traj_shift_yaw"] = 0.0
         if cmd.relative:
             out = np.zeros(11)
             off, npieces = f["traj_table"][tid]
@@ -1075,9 +1109,13 @@ class Firmware:
                 float(cmd.time_scale),
                 bool(cmd.reversed),
                 np.zeros(3),
+                0.0,
                 out,
             )
             f["traj_shift"] = pos - out[0:3]
+            if cmd.relative_yaw:  # the shortest turn from the trajectory's start yaw
+                start = normalize_radians(float(out[9]))
+                f["traj_shift_yaw"] = shortest_signed_angle(start, normalize_radians(yaw))
         f["traj_t0"] = now
         f["traj_scale"] = cmd.time_scale
         f["traj_id"] = tid

@@ -215,6 +215,12 @@ class Fleet:
         self._lps_config = positioning_config(lps, self._spu)
         self._positioning = stationary_records(n, lps, self.rng)
         write_estimate_range(self.physics.body, self._positioning, lps.perfect, True, 0, n)
+        # drones on the floor: the HL has saved the estimate as its last setpoint (as at
+        # every 100 Hz tick of an idle planner), so a first Takeoff plans from it
+        idle = ~np.full(n, bool(hovering))
+        self.firmware.state["hl_pos"][idle] = self._positioning["est"][idle, 0:3]
+        self.firmware.state["hl_vel"][idle] = self._positioning["est"][idle, 3:6]
+        self.firmware.state["hl_yaw"][idle] = self._positioning["est"][idle, 8]
         # views into the records (written in place by the kernels)
         self._est = self._positioning["est"]
         self._pwm = self.firmware.state["pwm"]

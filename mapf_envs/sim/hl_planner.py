@@ -10,13 +10,18 @@ What the firmware's ``planner.c`` / ``pptraj.c`` do, and what this module reprod
 * ``linear`` go_to: the same solve with v0 = vf = D/T and a = 0, which is exactly the
   straight line at constant velocity D/T (the firmware ignores the current velocity).
 * Yaw goes the shortest way: the goal yaw is ``normalize(curr) + shortest(curr, goal)``.
+* The yaw rate an evaluation reports (and a go_to re-planned in flight starts from) is the
+  body rate ``omega.z = z_body.z * d(yaw)/dt`` of ``pptraj.c``, ``z_body`` the direction of
+  the acceleration plus gravity: under lateral acceleration it is below d(yaw)/dt.
 * Uploaded trajectories are ``poly4d`` pieces: a duration and 8 coefficients (lowest
   order first, local time in [0, duration]) for each of x, y, z, yaw. ``time_scale`` > 1
   slows the trajectory down (positions at ``t / time_scale``, velocities divided by
   ``time_scale``, accelerations by ``time_scale**2``); ``reversed`` flies it backwards
-  (velocities negated); ``relative`` shifts positions so the trajectory starts at the
-  current plan position (yaw is not shifted). After the end the drone holds the end
-  point (the start point when reversed) with zero velocity and acceleration.
+  (velocities negated); ``relative`` shifts positions by the current position minus the
+  trajectory's start; ``relative_yaw`` also rotates it about z by the shortest turn from
+  its start yaw to the current yaw (forwards only, as the firmware; the shift is computed
+  before the rotation, as in ``planner.c``). After the end the drone holds the end point
+  (the start point when reversed) with zero velocity and acceleration.
 * Trajectory memory: 4 KiB, one poly4d piece is 132 bytes (4 * 8 float32 coefficients
   and a float32 duration), so at most 31 pieces fit across all trajectories; at most
   ``NUM_TRAJECTORY_DEFINITIONS`` = 10 trajectory ids (0..9) can be defined.
@@ -41,6 +46,8 @@ MAX_PIECES = TRAJ_MEMORY_BYTES // POLY4D_BYTES
 """Most poly4d pieces that fit into the trajectory memory (31)."""
 NUM_TRAJECTORY_DEFINITIONS = 10
 """Trajectory ids 0..9 can be defined (the firmware's table size)."""
+GRAV = 9.81
+"""m/s^2, the gravity of the firmware's trajectory evaluation (``pptraj.c``)."""
 
 # Inverse of the end-condition matrix of the normalised 7th-order polynomial: rows are
 # p, T v, T^2 a, T^3 j at s = 1 for the coefficients d4..d7 of s^4..s^7.
@@ -163,13 +170,23 @@ def plan_vertical_coeffs(
     out[3, :] = poly7_coeffs(curr_yaw, 0.0, 0.0, end_yaw, 0.0, 0.0, duration)
 
 
+@njit(cache=True, inline="always")
+def body_yaw_rate(ax: float, ay: float, az: float, dyaw: float) -> float:
+    """The plan's yaw rate as the firmware reports it (``pptraj.c``, ``poly4d_eval``): the
+    body rate ``omega.z = z_body.z * dyaw``, with ``z_body`` the thrust direction of the
+    acceleration (ax, ay, az) m/s^2 plus the firmware's gravity ``GRAV`` (9.81 m/s^2), and
+    ``dyaw`` the derivative of the yaw polynomial (rad/s)."""
+    tz = az + GRAV
+    return tz / math.sqrt(ax * ax + ay * ay + tz * tz) * dyaw
+
+
 @njit(cache=True)
 def piece_eval(coeffs: np.ndarray, duration: float, t: float, out: np.ndarray) -> None:
     """Evaluate one (4, 8) piece at local time t, clamped to [0, duration].
 
     Writes ``out`` (11,): position (3) m, velocity (3) m/s, acceleration (3) m/s^2, yaw rad,
-    yaw rate rad/s. Past the end the piece holds its end position and yaw with zero
-    velocity, acceleration and yaw rate.
+    yaw rate rad/s (the body rate of :func:`body_yaw_rate`). Past the end the piece holds
+    its end position and yaw with zero velocity, acceleration and yaw rate.
     """
     if t >= duration:
         for k in range(3):
@@ -185,8 +202,9 @@ def piece_eval(coeffs: np.ndarray, duration: float, t: float, out: np.ndarray) -
 
 
 @njit(cache=True)
-def piece_eval_raw(coeffs: np.ndarray, t: float, out: np.ndarray) -> None:
-    """Evaluate one (4, 8) piece at local time t without clamping; ``out`` as piece_eval."""
+def piece_derivatives(coeffs: np.ndarray, t: float, out: np.ndarray) -> None:
+    """Evaluate one (4, 8) piece at local time t without clamping; ``out`` as piece_eval,
+    but ``out[10]`` is the derivative of the yaw polynomial (rad/s), not the body rate."""
     for k in range(3):
         p, v, a = poly_eval(coeffs[k], t)
         out[k] = p
@@ -198,12 +216,27 @@ def piece_eval_raw(coeffs: np.ndarray, t: float, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
+def piece_eval_raw(coeffs: np.ndarray, t: float, out: np.ndarray) -> None:
+    """Evaluate one (4, 8) piece at local time t without clamping; ``out`` as piece_eval."""
+    piece_derivatives(coeffs, t, out)
+    out[10] = body_yaw_rate(out[6], out[7], out[8], out[10])
+
+
+@njit(cache=True)
 def trajectory_duration(durations: np.ndarray, offset: int, n_pieces: int) -> float:
     """Total duration (s, unscaled) of the pieces ``offset .. offset + n_pieces - 1``."""
     total = 0.0
     for k in range(offset, offset + n_pieces):
         total += durations[k]
     return total
+
+
+@njit(cache=True, inline="always")
+def _rotate_about_z(out: np.ndarray, first: int, c: float, s: float) -> None:
+    x = out[first]
+    y = out[first + 1]
+    out[first] = c * x - s * y
+    out[first + 1] = s * x + c * y
 
 
 @njit(cache=True)
@@ -216,13 +249,17 @@ def trajectory_eval(
     time_scale: float,
     reversed_: bool,
     shift: np.ndarray,
+    shift_yaw: float,
     out: np.ndarray,
 ) -> None:
     """Evaluate an uploaded piecewise trajectory ``t`` s after its start.
 
     ``coeffs`` (P, 4, 8) and ``durations`` (P,) are one drone's trajectory memory, the
     trajectory is the pieces ``offset .. offset + n_pieces - 1``. ``shift`` (3,) m is added
-    to positions. Writes ``out`` (11,) like ``piece_eval``.
+    to positions. Flown forwards, positions, velocities and accelerations are first
+    rotated by ``shift_yaw`` rad about z and the yaw is shifted by it (``pptraj.c``,
+    ``traj_eval_transform``; a reversed trajectory is not rotated, as in the firmware).
+    Writes ``out`` (11,) like ``piece_eval``.
     """
     ts = time_scale
     if t < 0.0:
@@ -236,6 +273,7 @@ def trajectory_eval(
         else:
             last = offset + n_pieces - 1
             piece_eval(coeffs[last], durations[last], durations[last], out)
+            _yaw_transform(out, shift_yaw)
         for k in range(3):
             out[k] += shift[k]
             out[3 + k] = 0.0
@@ -252,13 +290,32 @@ def trajectory_eval(
             break
         start += durations[k]
     local = min(max(tau - start, 0.0), durations[idx])
-    piece_eval_raw(coeffs[idx], local, out)
+    piece_derivatives(coeffs[idx], local, out)
     sign = -1.0 if reversed_ else 1.0
     for k in range(3):
-        out[k] += shift[k]
         out[3 + k] *= sign / ts
         out[6 + k] /= ts * ts
     out[10] *= sign / ts
+    if not reversed_:
+        _yaw_transform(out, shift_yaw)
+    for k in range(3):
+        out[k] += shift[k]
+    out[10] = body_yaw_rate(out[6], out[7], out[8], out[10])
+
+
+@njit(cache=True)
+def _yaw_transform(out: np.ndarray, shift_yaw: float) -> None:
+    """Rotate the position, velocity and acceleration of ``out`` by ``shift_yaw`` rad about
+    z and add it to the yaw (nothing when it is 0)."""
+    if shift_yaw == 0.0:
+        return
+    rot = normalize_radians(shift_yaw)
+    c = math.cos(rot)
+    s = math.sin(rot)
+    _rotate_about_z(out, 0, c, s)
+    _rotate_about_z(out, 3, c, s)
+    _rotate_about_z(out, 6, c, s)
+    out[9] += rot
 
 
 def pieces_to_arrays(pieces) -> tuple[np.ndarray, np.ndarray]:

@@ -102,6 +102,7 @@ FIRMWARE_FIELDS: tuple[Field, ...] = (
     ("traj_t0", "f8", (), "start of the running trajectory, s"),
     ("traj_scale", "f8", (), "time scale of the running trajectory"),
     ("traj_shift", "f8", (3,), "position shift of the running trajectory, m"),
+    ("traj_shift_yaw", "f8", (), "rotation about z of the running trajectory, rad"),
     ("traj_id", "i8", (), "id of the running trajectory"),
     ("traj_reversed", "?", (), "the running trajectory is flown backwards"),
     ("group", "i8", (), "group bitmask"),
