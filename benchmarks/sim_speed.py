@@ -1,6 +1,8 @@
 """Real-time factor of the simulated fleet, next to the raw PyBullet floor of this machine.
 
-Run: ``python benchmarks/sim_speed.py`` (about a minute; ``--quick``: about 15 s).
+Run: ``python benchmarks/sim_speed.py`` (about a minute; ``--quick``: about 15 s);
+``--compile`` prints the cold-cache compile time of the simulator's kernels instead (a
+fresh process with an empty ``MAPF_ENVS_CACHE_DIR``: the first ``step`` of each backend).
 
 For 1, 4, 10 and 32 drones at 500 Hz with all physics effects on, LPS positioning and the
 full firmware emulation (drones hovering under the high-level commander, flying small
@@ -32,7 +34,11 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 
 import numba
@@ -126,6 +132,35 @@ def fleet_rtf(
     return seconds / elapsed
 
 
+COLD_COMPILE = """
+import time
+t0, c0 = time.perf_counter(), time.process_time()
+from mapf_envs.commands import Takeoff
+from mapf_envs.sim import Fleet
+print(f"import: {time.perf_counter() - t0:.1f} s wall")
+for physics, kw in (("numpy", {}), ("pybullet", {}), ("numpy", {"n_worlds": 2, "parallel": True})):
+    t, c = time.perf_counter(), time.process_time()
+    fleet = Fleet(4, physics=physics, localization="lps", **kw)
+    fleet.send({0: Takeoff(0.5, 1.0)})
+    fleet.step(0.02)
+    fleet.close()
+    print(f"first step, {physics} {kw}: {time.perf_counter() - t:.1f} s wall, "
+          f"{time.process_time() - c:.1f} s cpu")
+print(f"total: {time.perf_counter() - t0:.1f} s wall, {time.process_time() - c0:.1f} s cpu")
+"""
+"""Run in a fresh interpreter with an empty kernel cache by :func:`cold_compile`."""
+
+
+def cold_compile() -> None:
+    """Print the cold-cache compile time (s, wall and CPU) of the sim kernels."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, MAPF_ENVS_CACHE_DIR=cache)
+        out = subprocess.run([sys.executable, "-c", COLD_COMPILE], env=env, check=True,
+                             capture_output=True, text=True).stdout  # fmt: skip
+    print(f"cold-cache compile of the sim kernels (load average {_load()[0]:.1f}):")
+    print(out, end="")
+
+
 def best_median(repeat: int, fn, *args, **kw) -> tuple[float, float]:
     """Best and median of ``repeat`` calls ``fn(*args, **kw)`` (real-time factors)."""
     values = [fn(*args, **kw) for _ in range(repeat)]
@@ -136,7 +171,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short runs (about 15 s in all)")
     ap.add_argument("--repeat", type=int, default=None, help="runs per figure (default 3, 2)")
+    ap.add_argument("--compile", action="store_true", help="cold-cache compile time only")
     args = ap.parse_args()
+    if args.compile:
+        cold_compile()
+        return
     repeat = args.repeat or (2 if args.quick else 3)
     sim_s = 0.4 if args.quick else 1.0
     counts = (1, 4, 10, 32)
