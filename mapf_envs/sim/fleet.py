@@ -229,8 +229,14 @@ class Fleet:
         self._locked_crash = np.zeros(n, dtype=np.bool_)
         self.steps = 0
         self._closed = False
+        self._sim = self._bind_state()
+
+    def _bind_state(self) -> SimState:
+        """The :class:`~mapf_envs.sim.state.SimState` of the fused steps: the record arrays
+        by reference. The kernels update them in place; code that replaces one of them
+        (instead of writing into it) must bind again (``self._sim = self._bind_state()``)."""
         ph = self.physics
-        self._sim = SimState(
+        return SimState(
             ph.body, ph.contact, self._positioning, self.firmware.state, ph.work, ph.new_pose,
             ph.worlds, ph.boxes, ph.config, self._lps_config, self.firmware.config_record,
         )  # fmt: skip
