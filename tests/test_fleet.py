@@ -320,3 +320,17 @@ def test_per_world_obstacles_need_one_entry_per_world():
         Fleet(4, physics="numpy", n_worlds=2, obstacles=[np.zeros((0, 2, 3))] * 3)
     with pytest.raises(ValueError, match="arena per world"):
         Fleet(4, physics="numpy", n_worlds=2, arena=np.zeros((3, 2, 3)))
+
+
+def test_parallel_worlds_equal_serial_worlds_bit_for_bit():
+    """prange over worlds: each world on one thread, the same bits as the serial kernel."""
+    out = []
+    for parallel in (False, True):
+        fleet = Fleet(6, physics="numpy", localization="lps", seed=5, n_worlds=3,
+                      parallel=parallel, hovering=True)  # fmt: skip
+        start = fleet.truth().pos
+        fleet.send({i: GoTo(*(start[i] + [0.3, 0.1, 0.2]), 0.5, duration=0.8) for i in range(6)})
+        fleet.step(1.0)
+        out.append((fleet.truth().pos, fleet.truth().quat, fleet.estimate().pos))
+    for a, b in zip(*out, strict=True):
+        assert np.array_equal(a, b)
