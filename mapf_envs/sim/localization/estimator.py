@@ -1,0 +1,397 @@
+"""The onboard estimator of N drones x B worlds: IMU predict + one positioning system.
+
+:class:`Estimator` replays, per 1 ms kalman task tick, what ``estimator_kalman.c`` does:
+``kalmanCorePredict`` every 10 ms with the IMU averaged over the window
+(:mod:`.imu`), ``kalmanCoreAddProcessNoise`` every tick, the queued measurements of the
+chosen system (:mod:`.loco`, :mod:`.lighthouse`, :mod:`.mocap`) through their update
+functions (:mod:`.kalman`), then ``kalmanCoreFinalize``. One compiled kernel
+(:func:`run_ticks`) runs a block for all M = B x N filter instances.
+
+Usage (truth sampled at the physics rate, after each physics step)::
+
+    est = Estimator("loco-tdoa2", n_drones=10)
+    est.reset(pos0, yaw0, rng)                  # pos0 (M, 3) m, yaw0 (M,) rad
+    out = est.advance(pos, vel, quat, omega, dt) # (K, M, ...) arrays, dt s (a whole ms)
+    out.pos[-1], out.vel[-1], out.quat           # estimate after the block
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from planners.jitcache import njit
+
+from . import kalman
+from .anchors import check_anchors, corner_anchors
+from .imu import ImuConfig, draw_biases, window_means
+from .lighthouse import (
+    SENSOR_POSITIONS,
+    LighthouseConfig,
+    default_base_stations,
+    lighthouse_events,
+    true_poses,
+)
+from .loco import LocoConfig, init_state, loco_events
+from .measurements import DISTANCE, POSITION, SWEEP, TDOA, Events
+from .mocap import MocapConfig, mocap_events
+
+SYSTEMS = ("loco-tdoa2", "loco-tdoa3", "loco-twr", "lighthouse", "mocap")
+"""positioning systems the estimator runs (``localization=`` names)."""
+PREDICT_MS = 10
+"""ms between predicts (``PREDICT_RATE`` 100 Hz)."""
+
+
+@njit(cache=True)
+def run_ticks(
+    S,
+    q,
+    R,
+    P,
+    upd,
+    of,
+    last_pred,
+    proc,
+    flying,
+    q_init,
+    t_start,
+    n_ms,
+    pred_tick,
+    acc,
+    gyro,
+    ev_tick,
+    ev_m,
+    ev_kind,
+    ev_i0,
+    ev_i1,
+    ev_val,
+    ev_std,
+    anchors,
+    bs_pos,
+    bs_rot,
+    sensors,
+    out_pos,
+    out_vel,
+    n_acc,
+):
+    """Run ``n_ms`` kalman task ticks for all M instances (the loop of ``kalmanTask``).
+
+    Tick ``j`` is at ``t_start + j`` ms. ``pred_tick`` (P,) ascending ticks with a predict,
+    ``acc``/``gyro`` (P, M, 3) its IMU means (m/s^2, rad/s); ``last_pred`` (M,) ms of the
+    previous predict (updated). Events (``ev_*``, sorted by tick; see
+    :mod:`.measurements`) use ``anchors`` (K, 3) m, base stations ``bs_pos`` (L, 3) m and
+    ``bs_rot`` (L, 3, 3), deck ``sensors`` (4, 3) m. Writes the estimate after each tick to
+    ``out_pos``/``out_vel`` (n_ms, M, 3) (world frame, m and m/s); ``n_acc`` (M,) counts
+    fused measurements (updated)."""
+    m_count = S.shape[0]
+    e = 0
+    p = 0
+    n_ev = ev_tick.shape[0]
+    for j in range(n_ms):
+        now = t_start + j
+        if p < pred_tick.shape[0] and pred_tick[p] == j:
+            for m in range(m_count):
+                dt = (now - last_pred[m]) / 1000.0
+                kalman.predict(
+                    S[m],
+                    q[m],
+                    R[m],
+                    P[m],
+                    upd[m : m + 1],
+                    acc[p, m],
+                    gyro[p, m],
+                    dt,
+                    flying,
+                    q_init[m],
+                )
+                last_pred[m] = now
+            p += 1
+        for m in range(m_count):
+            kalman.add_process_noise(P[m], 0.001, proc)
+        while e < n_ev and ev_tick[e] == j:
+            m = ev_m[e]
+            k = ev_kind[e]
+            if k == TDOA:
+                ok = kalman.update_tdoa(
+                    S[m],
+                    P[m],
+                    upd[m : m + 1],
+                    of[m],
+                    anchors[ev_i0[e]],
+                    anchors[ev_i1[e]],
+                    ev_val[e, 0],
+                    ev_std[e],
+                    now,
+                )
+                if ok:
+                    n_acc[m] += 1
+            elif k == DISTANCE:
+                kalman.update_distance(
+                    S[m], P[m], upd[m : m + 1], anchors[ev_i0[e]], ev_val[e, 0], ev_std[e]
+                )
+                n_acc[m] += 1
+            elif k == POSITION:
+                kalman.update_position(S[m], P[m], upd[m : m + 1], ev_val[e], ev_std[e])
+                n_acc[m] += 1
+            elif k == SWEEP:
+                ok = kalman.update_sweep_angle(
+                    S[m],
+                    R[m],
+                    P[m],
+                    upd[m : m + 1],
+                    sensors[ev_i1[e]],
+                    bs_pos[ev_i0[e]],
+                    bs_rot[ev_i0[e]],
+                    ev_val[e, 1],
+                    ev_val[e, 0],
+                    ev_std[e],
+                )
+                if ok:
+                    n_acc[m] += 1
+            e += 1
+        for m in range(m_count):
+            kalman.finalize(S[m], q[m], R[m], P[m], upd[m : m + 1])
+            for i in range(3):
+                out_pos[j, m, i] = S[m, i]
+                out_vel[j, m, i] = (
+                    R[m, i, 0] * S[m, 3] + R[m, i, 1] * S[m, 4] + R[m, i, 2] * S[m, 5]
+                )
+
+
+@dataclass(frozen=True)
+class EstimateBlock:
+    """The estimate over a block, at the physics samples given to :meth:`Estimator.advance`:
+    ``pos`` (K, M, 3) m and ``vel`` (K, M, 3) m/s world frame; ``quat`` (M, 4) (x, y, z, w)
+    body -> world and ``omega`` (M, 3) rad/s (the last gyro mean) at the block's end."""
+
+    pos: np.ndarray
+    vel: np.ndarray
+    quat: np.ndarray
+    omega: np.ndarray
+
+
+class Estimator:
+    """The firmware's Kalman filter for ``n_drones`` x ``n_worlds`` drones fed by one
+    positioning ``system`` (:data:`SYSTEMS`); see the module docstring.
+
+    ``anchors`` (K, 3) m (default: the corners of the 2 x 2 x 2 m arena), ``loco`` /
+    ``lighthouse`` / ``mocap`` / ``imu`` the models' configs (defaults: the module docs;
+    ``loco.mode`` is taken from ``system``), ``base_stations`` ``(pos (L, 3), rot (L, 3, 3))``
+    as calibrated, ``flying`` the firmware's ``quadIsFlying`` (True: the accelerometer's
+    z only), ``proc_noise`` (7,) :data:`.kalman.PROC_NOISE_DEFAULTS`."""
+
+    def __init__(
+        self,
+        system: str,
+        n_drones: int,
+        n_worlds: int = 1,
+        anchors=None,
+        loco: LocoConfig | None = None,
+        lighthouse: LighthouseConfig | None = None,
+        mocap: MocapConfig | None = None,
+        imu: ImuConfig | None = None,
+        base_stations=None,
+        flying: bool = True,
+        proc_noise=None,
+    ) -> None:
+        if system not in SYSTEMS:
+            raise ValueError(f"Estimator: system must be one of {SYSTEMS}, got {system!r}")
+        if n_drones < 1 or n_worlds < 1:
+            raise ValueError(
+                f"Estimator: n_drones and n_worlds must be >= 1, got {n_drones}, {n_worlds}"
+            )
+        self.system = system
+        self.n_drones = n_drones
+        self.n_worlds = n_worlds
+        self.m = n_drones * n_worlds
+        self.anchors = check_anchors(corner_anchors() if anchors is None else anchors)
+        if system.startswith("loco-"):
+            base = loco or LocoConfig()
+            fields = {f: getattr(base, f) for f in base.__dataclass_fields__}
+            fields["mode"] = system[5:]
+            self.loco = LocoConfig(**fields)
+        else:
+            self.loco = loco
+        self.lighthouse = lighthouse or LighthouseConfig()
+        self.mocap = mocap or MocapConfig()
+        self.imu = imu or ImuConfig()
+        bp, br = default_base_stations() if base_stations is None else base_stations
+        self.bs_pos = np.ascontiguousarray(bp, float)
+        self.bs_rot = np.ascontiguousarray(br, float)
+        self.flying = bool(flying)
+        self.proc = np.array(
+            kalman.PROC_NOISE_DEFAULTS if proc_noise is None else proc_noise, float
+        )
+        self.tail = max(PREDICT_MS, self.mocap.latency_ms)
+        self.t_ms = 0
+        self._ready = False
+
+    def reset(
+        self,
+        pos,
+        yaw=None,
+        rng: np.random.Generator | None = None,
+        init_from_truth: bool = True,
+        init_std=None,
+    ) -> None:
+        """Start every filter (``kalmanCoreInit``) at time 0 with the drones at rest at
+        ``pos`` (M, 3) m and yaw ``yaw`` (M,) rad (default 0). ``init_from_truth``: the
+        initial guess is ``pos`` (as when ``kalman.initialX/Y/Z`` are set), else the
+        firmware's (0, 0, 0). ``rng`` draws every random number of the models (default:
+        ``numpy.random.default_rng(0)``); ``init_std`` (5,)
+        :data:`.kalman.INIT_STD_DEFAULTS`."""
+        m = self.m
+        pos = np.asarray(pos, float).reshape(m, 3)
+        yaw = np.zeros(m) if yaw is None else np.asarray(yaw, float).reshape(m)
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+        std = np.array(kalman.INIT_STD_DEFAULTS if init_std is None else init_std, float)
+        self.S = np.zeros((m, 9))
+        self.q = np.zeros((m, 4))
+        self.R = np.zeros((m, 3, 3))
+        self.P = np.zeros((m, 9, 9))
+        self.upd = np.zeros(m, np.uint8)
+        self.of = np.tile(np.array([0.0, 1.0, 0.0]), (m, 1))
+        self.q_init = np.zeros((m, 4))
+        guess = pos if init_from_truth else np.zeros((m, 3))
+        for i in range(m):
+            kalman.init(
+                self.S[i],
+                self.q[i],
+                self.R[i],
+                self.P[i],
+                self.upd[i : i + 1],
+                guess[i],
+                yaw[i],
+                std,
+            )
+        self.q_init[:] = self.q
+        self.last_pred = np.zeros(m, np.int64)
+        self.n_fused = np.zeros(m, np.int64)
+        self.acc_bias, self.gyro_bias = draw_biases(self.imu, m, self.rng)
+        if self.loco is not None:
+            self.loco_state = init_state(
+                self.loco, self.anchors, self.n_worlds, self.n_drones, self.rng
+            )
+        if self.system == "lighthouse":
+            self.bs_true_pos, self.bs_true_rot = true_poses(
+                self.lighthouse, self.bs_pos, self.bs_rot, self.n_worlds, self.rng
+            )
+        half = np.stack([np.zeros(m), np.zeros(m), np.sin(yaw / 2), np.cos(yaw / 2)], 1)
+        L = self.tail
+        self._pos = np.repeat(pos[None], L, 0)
+        self._vel = np.zeros((L, m, 3))
+        self._quat = np.repeat(half[None], L, 0)
+        self._omega = np.zeros((L, m, 3))
+        self.t_ms = 0
+        self._gyro_last = np.zeros((m, 3))
+        self._ready = True
+
+    def advance(self, pos, vel, quat, omega, dt: float) -> EstimateBlock:
+        """Run the filters over K physics steps of ``dt`` s (a whole number of ms).
+
+        ``pos`` (K, M, 3) m, ``vel`` (K, M, 3) m/s world, ``quat`` (K, M, 4) (x, y, z, w)
+        body -> world, ``omega`` (K, M, 3) rad/s body: the truth *after* each step; each
+        sample is held over its ``dt`` for the 1 ms ticks. Returns the estimate at the same
+        K samples (:class:`EstimateBlock`)."""
+        if not self._ready:
+            raise RuntimeError("Estimator.advance before reset")
+        r = int(round(dt * 1000.0))
+        if r < 1 or abs(r - dt * 1000.0) > 1e-9:
+            raise ValueError(f"Estimator.advance: dt must be a whole number of ms, got {dt!r}")
+        m = self.m
+        arrs = [np.asarray(a, float) for a in (pos, vel, quat, omega)]
+        for a, w, name in zip(arrs, (3, 3, 4, 3), ("pos", "vel", "quat", "omega")):
+            if a.ndim != 3 or a.shape[1:] != (m, w):
+                raise ValueError(f"Estimator.advance: {name} must be (K, {m}, {w}), got {a.shape}")
+        k = arrs[0].shape[0]
+        n_ms = k * r
+        ms = [np.repeat(a, r, axis=0) for a in arrs]
+        L = self.tail
+        ext = [
+            np.concatenate([t, c])
+            for t, c in zip((self._pos, self._vel, self._quat, self._omega), ms)
+        ]
+        t_start = self.t_ms + 1
+        # predicts at absolute multiples of PREDICT_MS within (t_ms, t_ms + n_ms]
+        first = -(-t_start // PREDICT_MS) * PREDICT_MS
+        tp = np.arange(first, self.t_ms + n_ms + 1, PREDICT_MS)
+        rows = tp - t_start + L
+        acc = np.zeros((tp.size, m, 3))
+        gyro = np.zeros((tp.size, m, 3))
+        for i, row in enumerate(rows):
+            om = ext[3][row - PREDICT_MS + 1 : row + 1].mean(axis=0)
+            acc[i], gyro[i] = window_means(
+                self.imu,
+                ext[1][row - PREDICT_MS],
+                ext[1][row],
+                ext[2][row - PREDICT_MS // 2],
+                om,
+                PREDICT_MS / 1000.0,
+                self.acc_bias,
+                self.gyro_bias,
+                self.rng,
+            )
+        if tp.size:
+            self._gyro_last = gyro[-1]
+        ev = self._events(t_start, ext, L, n_ms)
+        out_pos = np.zeros((n_ms, m, 3))
+        out_vel = np.zeros((n_ms, m, 3))
+        run_ticks(
+            self.S,
+            self.q,
+            self.R,
+            self.P,
+            self.upd,
+            self.of,
+            self.last_pred,
+            self.proc,
+            self.flying,
+            self.q_init,
+            t_start,
+            n_ms,
+            (tp - t_start).astype(np.int64),
+            acc,
+            gyro,
+            ev.tick,
+            ev.m,
+            ev.kind,
+            ev.i0,
+            ev.i1,
+            ev.val,
+            ev.std,
+            self.anchors,
+            self.bs_pos,
+            self.bs_rot,
+            SENSOR_POSITIONS,
+            out_pos,
+            out_vel,
+            self.n_fused,
+        )
+        self._pos, self._vel, self._quat, self._omega = (e[-L:] for e in ext)
+        self.t_ms += n_ms
+        qq = self.q  # (w, x, y, z) -> (x, y, z, w)
+        quat_out = np.stack([qq[:, 1], qq[:, 2], qq[:, 3], qq[:, 0]], axis=1)
+        return EstimateBlock(
+            out_pos[r - 1 :: r], out_vel[r - 1 :: r], quat_out, self._gyro_last.copy()
+        )
+
+    def _events(self, t_start: int, ext, L: int, n_ms: int) -> Events:
+        pos = ext[0][L:]
+        if self.system.startswith("loco-"):
+            return loco_events(
+                self.loco, self.anchors, self.loco_state, t_start, pos, self.n_drones, self.rng
+            )
+        if self.system == "lighthouse":
+            return lighthouse_events(
+                self.lighthouse,
+                self.bs_true_pos,
+                self.bs_true_rot,
+                t_start,
+                pos,
+                ext[2][L:],
+                self.n_drones,
+                self.rng,
+            )
+        lat = self.mocap.latency_ms
+        return mocap_events(self.mocap, t_start, ext[0][L - lat :], self.rng)

@@ -1,0 +1,446 @@
+"""The Crazyflie's error-state extended Kalman filter (``kalman_core``), compiled, per drone.
+
+A re-implementation from the firmware's equations (crazyflie-firmware,
+``src/modules/src/kalman_core/``; Mueller, Hamer, D'Andrea, ICRA 2015, and Mueller, Hehn,
+D'Andrea, JGCD 2016), in float64 (the firmware runs float32: expect agreement to about
+1e-6 relative on identical inputs). One filter instance is four plain arrays:
+
+* ``S`` (9,): the state ``X, Y, Z`` (m, world), ``PX, PY, PZ`` (m/s, *body* frame) and the
+  attitude error ``D0, D1, D2`` (rad), in the firmware's ``KC_STATE_*`` order;
+* ``q`` (4,): the attitude quaternion body -> world, ``(w, x, y, z)`` as the firmware;
+* ``R`` (3, 3): its rotation matrix, refreshed by :func:`finalize` only (as the firmware);
+* ``P`` (9, 9): the error covariance.
+
+and a flag ``upd`` (1,) (the firmware's ``isUpdated``). Every step function below mirrors one
+firmware function on those arrays (the docstring names it); a vectorised estimator passes
+the rows ``S[m], q[m], R[m], P[m], upd[m:m+1]`` of (M, ...) arrays. The firmware calls them
+from ``kalmanTask`` (``estimator_kalman.c``) once per 1 kHz stabilizer tick in this order:
+:func:`predict` if 10 ms have passed (IMU averaged since the last predict), then
+:func:`add_process_noise` (dt = time since the last call), then every queued measurement
+update, then :func:`finalize`. :func:`init` is ``kalmanCoreInit`` with the default params.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from planners.jitcache import njit
+
+GRAVITY = 9.81
+"""m/s^2, the firmware's ``GRAVITY_MAGNITUDE``."""
+MAX_COVARIANCE = 100.0
+"""bound of every covariance entry (``kalman_core.c``)."""
+MIN_COVARIANCE = 1e-6
+"""lower bound of the covariance diagonal (``kalman_core.c``)."""
+EPS = 1e-6
+"""the firmware's guard against dividing by zero."""
+
+IX, IY, IZ, IPX, IPY, IPZ, ID0, ID1, ID2 = range(9)
+STATE_DIM = 9
+"""length of ``S``."""
+
+# kalmanCoreDefaultParams (CONFIG_ESTIMATOR_KALMAN_GENERAL_PURPOSE off), in this order:
+PROC_NOISE_DEFAULTS = np.array([0.5, 1.0, 0.0, 0.0, 0.0, 0.1, 0.1])
+"""``procNoiseAcc_xy`` (m/s^2), ``procNoiseAcc_z`` (m/s^2), ``procNoiseVel`` (m/s),
+``procNoisePos`` (m), ``procNoiseAtt`` (rad), ``measNoiseGyro_rollpitch`` (rad/s),
+``measNoiseGyro_yaw`` (rad/s): the firmware's defaults, the ``proc`` array of
+:func:`add_process_noise`."""
+INIT_STD_DEFAULTS = np.array([100.0, 1.0, 0.01, 0.01, 0.01])
+"""initial std of position xy (m), z (m), velocity (m/s), roll/pitch (rad), yaw (rad)."""
+ATTITUDE_REVERSION = 0.001
+"""the firmware's ``attitudeReversion`` (used in :func:`predict` when not flying)."""
+
+
+@njit(cache=True)
+def init(S, q, R, P, upd, pos0, yaw0, init_std):
+    """``kalmanCoreInit``: state at ``pos0`` (3,) m with yaw ``yaw0`` rad, at rest, level;
+    ``P`` diagonal from ``init_std`` (see :data:`INIT_STD_DEFAULTS`), ``R`` the identity (the
+    firmware sets it so until the first :func:`finalize`)."""
+    for i in range(STATE_DIM):
+        S[i] = 0.0
+        for j in range(STATE_DIM):
+            P[i, j] = 0.0
+    S[IX], S[IY], S[IZ] = pos0[0], pos0[1], pos0[2]
+    q[0] = math.cos(yaw0 / 2.0)
+    q[1] = 0.0
+    q[2] = 0.0
+    q[3] = math.sin(yaw0 / 2.0)
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = 1.0 if i == j else 0.0
+    P[IX, IX] = init_std[0] ** 2
+    P[IY, IY] = init_std[0] ** 2
+    P[IZ, IZ] = init_std[1] ** 2
+    for i in (IPX, IPY, IPZ):
+        P[i, i] = init_std[2] ** 2
+    P[ID0, ID0] = init_std[3] ** 2
+    P[ID1, ID1] = init_std[3] ** 2
+    P[ID2, ID2] = init_std[4] ** 2
+    upd[0] = 0
+
+
+@njit(cache=True)
+def _bound_symmetric(P):
+    """The firmware's closing loop: symmetrise, cap at MAX_COVARIANCE, floor the diagonal."""
+    for i in range(STATE_DIM):
+        for j in range(i, STATE_DIM):
+            p = 0.5 * P[i, j] + 0.5 * P[j, i]
+            if math.isnan(p) or p > MAX_COVARIANCE:
+                P[i, j] = MAX_COVARIANCE
+                P[j, i] = MAX_COVARIANCE
+            elif i == j and p < MIN_COVARIANCE:
+                P[i, j] = MIN_COVARIANCE
+                P[j, i] = MIN_COVARIANCE
+            else:
+                P[i, j] = p
+                P[j, i] = p
+
+
+@njit(cache=True)
+def _apat(A, P):
+    """P <- A P A^T (9 x 9)."""
+    T = np.zeros((STATE_DIM, STATE_DIM))
+    for i in range(STATE_DIM):
+        for k in range(STATE_DIM):
+            a = A[i, k]
+            if a != 0.0:
+                for j in range(STATE_DIM):
+                    T[i, j] += a * P[k, j]
+    for i in range(STATE_DIM):
+        for j in range(STATE_DIM):
+            s = 0.0
+            for k in range(STATE_DIM):
+                s += T[i, k] * A[j, k]
+            P[i, j] = s
+
+
+@njit(cache=True)
+def _attitude_block(A, d0, d1, d2):
+    """The second-order rotation of the attitude-error covariance (``predictDt`` and
+    ``kalmanCoreFinalize``)."""
+    A[ID0, ID0] = 1 - d1 * d1 / 2 - d2 * d2 / 2
+    A[ID0, ID1] = d2 + d0 * d1 / 2
+    A[ID0, ID2] = -d1 + d0 * d2 / 2
+    A[ID1, ID0] = -d2 + d0 * d1 / 2
+    A[ID1, ID1] = 1 - d0 * d0 / 2 - d2 * d2 / 2
+    A[ID1, ID2] = d0 + d1 * d2 / 2
+    A[ID2, ID0] = d1 + d0 * d2 / 2
+    A[ID2, ID1] = -d0 + d1 * d2 / 2
+    A[ID2, ID2] = 1 - d0 * d0 / 2 - d1 * d1 / 2
+
+
+@njit(cache=True)
+def predict(S, q, R, P, upd, acc, gyro, dt, flying, q_init):
+    """``kalmanCorePredict`` / ``predictDt``: propagate with the IMU over ``dt`` s.
+
+    ``acc`` (3,) m/s^2 body-frame specific force and ``gyro`` (3,) rad/s body rates, both
+    averaged since the last predict (the firmware's ``axis3fSubSampler``). When ``flying``
+    only ``acc[2]`` is used (thrust acts along body z); otherwise all three axes are, and
+    the attitude reverts towards ``q_init`` (4,) (w, x, y, z) by :data:`ATTITUDE_REVERSION`.
+    Covariance: ``P <- A P A^T`` with the linearised dynamics (no process noise here)."""
+    A = np.zeros((STATE_DIM, STATE_DIM))
+    for i in range(STATE_DIM):
+        A[i, i] = 1.0
+    px, py, pz = S[IPX], S[IPY], S[IPZ]
+    for r in range(3):
+        A[r, IPX] = R[r, 0] * dt
+        A[r, IPY] = R[r, 1] * dt
+        A[r, IPZ] = R[r, 2] * dt
+        A[r, ID0] = (py * R[r, 2] - pz * R[r, 1]) * dt
+        A[r, ID1] = (-px * R[r, 2] + pz * R[r, 0]) * dt
+        A[r, ID2] = (px * R[r, 1] - py * R[r, 0]) * dt
+    gx, gy, gz = gyro[0], gyro[1], gyro[2]
+    A[IPY, IPX] = -gz * dt
+    A[IPZ, IPX] = gy * dt
+    A[IPX, IPY] = gz * dt
+    A[IPZ, IPY] = -gx * dt
+    A[IPX, IPZ] = -gy * dt
+    A[IPY, IPZ] = gx * dt
+    A[IPY, ID0] = -GRAVITY * R[2, 2] * dt
+    A[IPZ, ID0] = GRAVITY * R[2, 1] * dt
+    A[IPX, ID1] = GRAVITY * R[2, 2] * dt
+    A[IPZ, ID1] = -GRAVITY * R[2, 0] * dt
+    A[IPX, ID2] = -GRAVITY * R[2, 1] * dt
+    A[IPY, ID2] = GRAVITY * R[2, 0] * dt
+    _attitude_block(A, gx * dt / 2, gy * dt / 2, gz * dt / 2)
+    _apat(A, P)
+
+    dt2 = dt * dt
+    if flying:
+        ax, ay, az = 0.0, 0.0, acc[2]
+    else:
+        ax, ay, az = acc[0], acc[1], acc[2]
+    dx = px * dt + ax * dt2 / 2.0
+    dy = py * dt + ay * dt2 / 2.0
+    dz = pz * dt + az * dt2 / 2.0
+    S[IX] += R[0, 0] * dx + R[0, 1] * dy + R[0, 2] * dz
+    S[IY] += R[1, 0] * dx + R[1, 1] * dy + R[1, 2] * dz
+    S[IZ] += R[2, 0] * dx + R[2, 1] * dy + R[2, 2] * dz - GRAVITY * dt2 / 2.0
+    S[IPX] += dt * (ax + gz * py - gy * pz - GRAVITY * R[2, 0])
+    S[IPY] += dt * (ay - gz * px + gx * pz - GRAVITY * R[2, 1])
+    S[IPZ] += dt * (az + gy * px - gx * py - GRAVITY * R[2, 2])
+
+    wx, wy, wz = dt * gx, dt * gy, dt * gz
+    angle = math.sqrt(wx * wx + wy * wy + wz * wz) + EPS
+    ca = math.cos(angle / 2.0)
+    sa = math.sin(angle / 2.0)
+    dq0, dq1, dq2, dq3 = ca, sa * wx / angle, sa * wy / angle, sa * wz / angle
+    t0 = dq0 * q[0] - dq1 * q[1] - dq2 * q[2] - dq3 * q[3]
+    t1 = dq1 * q[0] + dq0 * q[1] + dq3 * q[2] - dq2 * q[3]
+    t2 = dq2 * q[0] - dq3 * q[1] + dq0 * q[2] + dq1 * q[3]
+    t3 = dq3 * q[0] + dq2 * q[1] - dq1 * q[2] + dq0 * q[3]
+    if not flying:
+        keep = 1.0 - ATTITUDE_REVERSION
+        t0 = keep * t0 + ATTITUDE_REVERSION * q_init[0]
+        t1 = keep * t1 + ATTITUDE_REVERSION * q_init[1]
+        t2 = keep * t2 + ATTITUDE_REVERSION * q_init[2]
+        t3 = keep * t3 + ATTITUDE_REVERSION * q_init[3]
+    norm = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2 + t3 * t3) + EPS
+    q[0], q[1], q[2], q[3] = t0 / norm, t1 / norm, t2 / norm, t3 / norm
+    upd[0] = 1
+
+
+@njit(cache=True)
+def add_process_noise(P, dt, proc):
+    """``kalmanCoreAddProcessNoise`` / ``addProcessNoiseDt``: add the diagonal process noise
+    for ``dt`` s (``proc``: see :data:`PROC_NOISE_DEFAULTS`), then symmetrise and bound.
+    The firmware calls it every kalman task tick (1 ms), not every predict."""
+    acc_xy, acc_z, vel, pos, att, gyro_rp, gyro_y = (
+        proc[0],
+        proc[1],
+        proc[2],
+        proc[3],
+        proc[4],
+        proc[5],
+        proc[6],
+    )
+    if dt <= 0.0:
+        return
+    P[IX, IX] += (acc_xy * dt * dt + vel * dt + pos) ** 2
+    P[IY, IY] += (acc_xy * dt * dt + vel * dt + pos) ** 2
+    P[IZ, IZ] += (acc_z * dt * dt + vel * dt + pos) ** 2
+    P[IPX, IPX] += (acc_xy * dt + vel) ** 2
+    P[IPY, IPY] += (acc_xy * dt + vel) ** 2
+    P[IPZ, IPZ] += (acc_z * dt + vel) ** 2
+    P[ID0, ID0] += (gyro_rp * dt + att) ** 2
+    P[ID1, ID1] += (gyro_rp * dt + att) ** 2
+    P[ID2, ID2] += (gyro_y * dt + att) ** 2
+    _bound_symmetric(P)
+
+
+@njit(cache=True)
+def scalar_update(S, P, upd, h, error, std):
+    """``kalmanCoreScalarUpdate``: one scalar measurement with Jacobian ``h`` (9,),
+    innovation ``error`` (measurement - prediction, in the measurement's unit) and noise
+    std ``std`` (same unit). Gain ``K = P h / (h P h + R)``, ``S += K error``, Joseph form
+    ``P <- (I - K h) P (I - K h)^T + K R K^T`` (algebraically expanded), then the firmware's
+    symmetrise-and-bound loop. Returns the gain ``K`` (9,)."""
+    r = std * std
+    pht = np.zeros(STATE_DIM)
+    for i in range(STATE_DIM):
+        s = 0.0
+        for j in range(STATE_DIM):
+            s += P[i, j] * h[j]
+        pht[i] = s
+    hph = 0.0
+    for i in range(STATE_DIM):
+        hph += h[i] * pht[i]
+    hphr = hph + r
+    K = pht / hphr
+    for i in range(STATE_DIM):
+        S[i] += K[i] * error
+    # (I-Kh) P (I-Kh)^T + r K K^T = P - K pht^T - pht K^T + (hph + r) K K^T   (P symmetric)
+    for i in range(STATE_DIM):
+        for j in range(STATE_DIM):
+            P[i, j] += -K[i] * pht[j] - pht[i] * K[j] + hphr * K[i] * K[j]
+    _bound_symmetric(P)
+    upd[0] = 1
+    return K
+
+
+@njit(cache=True)
+def tdoa_jacobian(S, anchor0, anchor1):
+    """Prediction ``d1 - d0`` (m) and position Jacobian (3,) of a TDoA measurement between
+    ``anchor0`` and ``anchor1`` (3,) m at the state position (``kalmanCoreUpdateWithTdoa``).
+    Returns ``(predicted, hx, hy, hz, ok)``; ``ok`` is False when the drone sits on an
+    anchor (the firmware then skips the update)."""
+    dx1, dy1, dz1 = S[IX] - anchor1[0], S[IY] - anchor1[1], S[IZ] - anchor1[2]
+    dx0, dy0, dz0 = S[IX] - anchor0[0], S[IY] - anchor0[1], S[IZ] - anchor0[2]
+    d1 = math.sqrt(dx1 * dx1 + dy1 * dy1 + dz1 * dz1)
+    d0 = math.sqrt(dx0 * dx0 + dy0 * dy0 + dz0 * dz0)
+    if d0 == 0.0 or d1 == 0.0:
+        return d1 - d0, 0.0, 0.0, 0.0, False
+    return d1 - d0, dx1 / d1 - dx0 / d0, dy1 / d1 - dy0 / d0, dz1 / d1 - dz0 / d0, True
+
+
+@njit(cache=True)
+def outlier_filter_tdoa(of, anchor0, anchor1, distance_diff, error, std, now_ms):
+    """``outlierFilterTdoaValidateIntegrator``: accept or reject one TDoA sample.
+
+    ``of`` (3,) is the filter state ``(integrator ms, is_open 0/1, latest_update_ms)``
+    (``outlierFilterTdoaReset``: ``(0, 1, 0)``). A sample with ``|distance_diff|`` not below
+    the anchors' distance is rejected outright. Otherwise the integrator (capped at 300 ms)
+    gains the ms since the last sample (at most 30) when ``|error| < 2 std`` and loses them
+    otherwise; an open filter accepts everything and closes above 270 ms, a closed one
+    accepts ``|error| < 2.5 std`` and opens again below 30 ms. Units: m, ms."""
+    size = 300.0
+    da = (
+        (anchor0[0] - anchor1[0]) ** 2
+        + (anchor0[1] - anchor1[1]) ** 2
+        + (anchor0[2] - anchor1[2]) ** 2
+    )
+    if not distance_diff * distance_diff < da:
+        return False
+    dt_ms = float(now_ms - of[2])
+    dt_ms = min(dt_ms, size / 10.0)
+    if abs(error) < 2.0 * std:
+        of[0] = min(of[0] + dt_ms, size)
+    else:
+        of[0] = max(of[0] - dt_ms, 0.0)
+    if of[1] > 0.5:
+        good = True
+        if of[0] > size * 0.9:
+            of[1] = 0.0
+    else:
+        good = abs(error) < 2.5 * std
+        if of[0] < size * 0.1:
+            of[1] = 1.0
+    of[2] = now_ms
+    return good
+
+
+@njit(cache=True)
+def update_tdoa(S, P, upd, of, anchor0, anchor1, distance_diff, std, now_ms):
+    """``kalmanCoreUpdateWithTdoa`` (``mm_tdoa.c``) with the integrator outlier filter:
+    measurement ``distance_diff = |p - anchor1| - |p - anchor0|`` (m), noise ``std`` (m).
+    Returns True when the sample passed :func:`outlier_filter_tdoa` and was fused."""
+    predicted, hx, hy, hz, ok = tdoa_jacobian(S, anchor0, anchor1)
+    if not ok:
+        return False
+    error = distance_diff - predicted
+    if not outlier_filter_tdoa(of, anchor0, anchor1, distance_diff, error, std, now_ms):
+        return False
+    h = np.zeros(STATE_DIM)
+    h[IX], h[IY], h[IZ] = hx, hy, hz
+    scalar_update(S, P, upd, h, error, std)
+    return True
+
+
+@njit(cache=True)
+def update_distance(S, P, upd, anchor, distance, std):
+    """``kalmanCoreUpdateWithDistance`` (``mm_distance.c``): a range ``distance`` (m) to
+    ``anchor`` (3,) m, noise ``std`` (m); Jacobian the unit vector from the anchor
+    (``(1, 0, 0)`` on the anchor itself)."""
+    dx, dy, dz = S[IX] - anchor[0], S[IY] - anchor[1], S[IZ] - anchor[2]
+    pred = math.sqrt(dx * dx + dy * dy + dz * dz)
+    h = np.zeros(STATE_DIM)
+    if pred != 0.0:
+        h[IX], h[IY], h[IZ] = dx / pred, dy / pred, dz / pred
+    else:
+        h[IX] = 1.0
+    scalar_update(S, P, upd, h, distance - pred, std)
+
+
+@njit(cache=True)
+def update_position(S, P, upd, pos, std):
+    """``kalmanCoreUpdateWithPosition`` (``mm_position.c``): an external position ``pos``
+    (3,) m (motion capture), fused as three scalar updates x, y, z with noise ``std`` m."""
+    for i in range(3):
+        h = np.zeros(STATE_DIM)
+        h[IX + i] = 1.0
+        scalar_update(S, P, upd, h, pos[i] - S[IX + i], std)
+
+
+@njit(cache=True)
+def sweep_angle_lh2(x, y, z, t):
+    """Lighthouse V2 sweep angle (rad) of a point ``(x, y, z)`` m in the rotor frame for a
+    light plane tilted by ``t`` rad: ``atan2(y, x) + asin(z tan(t) / sqrt(x^2 + y^2))``
+    (the uncalibrated ``lighthouseCalibrationMeasurementModelLh2``; Bitcraze's
+    "Lighthouse angle conversion" page)."""
+    r = math.sqrt(x * x + y * y)
+    s = z * math.tan(t) / r
+    s = min(1.0, max(-1.0, s))
+    return math.atan2(y, x) + math.asin(s)
+
+
+@njit(cache=True)
+def update_sweep_angle(S, R, P, upd, sensor_body, rotor_pos, rotor_rot, t, measured, std):
+    """``kalmanCoreUpdateWithSweepAngles`` (``mm_sweep_angles.c``): one LH2 sweep angle
+    ``measured`` (rad) of the deck sensor at ``sensor_body`` (3,) m (body frame), from the
+    base station at ``rotor_pos`` (3,) m with rotation ``rotor_rot`` (3, 3) (rotor ->
+    world), plane tilt ``t`` rad, noise ``std`` rad. The Jacobian is the firmware's position
+    Jacobian (Taffanel et al. 2021, arXiv:2104.11523) rotated to the world frame; the
+    attitude terms that recent firmware adds (built from the sensor's *world* position)
+    and the Lighthouse outlier filter are not modelled. Returns True when fused."""
+    ps0 = S[IX] + R[0, 0] * sensor_body[0] + R[0, 1] * sensor_body[1] + R[0, 2] * sensor_body[2]
+    ps1 = S[IY] + R[1, 0] * sensor_body[0] + R[1, 1] * sensor_body[1] + R[1, 2] * sensor_body[2]
+    ps2 = S[IZ] + R[2, 0] * sensor_body[0] + R[2, 1] * sensor_body[1] + R[2, 2] * sensor_body[2]
+    d0, d1, d2 = ps0 - rotor_pos[0], ps1 - rotor_pos[1], ps2 - rotor_pos[2]
+    # rotor_rot^T (world -> rotor)
+    x = rotor_rot[0, 0] * d0 + rotor_rot[1, 0] * d1 + rotor_rot[2, 0] * d2
+    y = rotor_rot[0, 1] * d0 + rotor_rot[1, 1] * d1 + rotor_rot[2, 1] * d2
+    z = rotor_rot[0, 2] * d0 + rotor_rot[1, 2] * d1 + rotor_rot[2, 2] * d2
+    tan_t = math.tan(t)
+    r2 = x * x + y * y
+    if r2 <= 0.0:
+        return False
+    error = measured - sweep_angle_lh2(x, y, z, t)
+    zt = z * tan_t
+    q_den = r2 - zt * zt
+    if q_den <= 0.0001:
+        return False
+    qq = tan_t / math.sqrt(q_den)
+    g0 = (-y - x * z * qq) / r2
+    g1 = (x - y * z * qq) / r2
+    g2 = qq
+    h = np.zeros(STATE_DIM)
+    for i in range(3):
+        h[IX + i] = rotor_rot[i, 0] * g0 + rotor_rot[i, 1] * g1 + rotor_rot[i, 2] * g2
+    scalar_update(S, P, upd, h, error, std)
+    return True
+
+
+@njit(cache=True)
+def finalize(S, q, R, P, upd):
+    """``kalmanCoreFinalize``: if updated, move the attitude error ``D`` into ``q`` (when
+    any component exceeds 1e-4 rad and none 10 rad) and rotate ``P`` accordingly, refresh
+    ``R`` from ``q``, zero ``D``, symmetrise and bound ``P``. Returns True if it ran."""
+    if upd[0] == 0:
+        return False
+    v0, v1, v2 = S[ID0], S[ID1], S[ID2]
+    if (abs(v0) > 0.1e-3 or abs(v1) > 0.1e-3 or abs(v2) > 0.1e-3) and (
+        abs(v0) < 10 and abs(v1) < 10 and abs(v2) < 10
+    ):
+        angle = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2) + EPS
+        ca = math.cos(angle / 2.0)
+        sa = math.sin(angle / 2.0)
+        dq0, dq1, dq2, dq3 = ca, sa * v0 / angle, sa * v1 / angle, sa * v2 / angle
+        t0 = dq0 * q[0] - dq1 * q[1] - dq2 * q[2] - dq3 * q[3]
+        t1 = dq1 * q[0] + dq0 * q[1] + dq3 * q[2] - dq2 * q[3]
+        t2 = dq2 * q[0] - dq3 * q[1] + dq0 * q[2] + dq1 * q[3]
+        t3 = dq3 * q[0] + dq2 * q[1] - dq1 * q[2] + dq0 * q[3]
+        norm = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2 + t3 * t3) + EPS
+        q[0], q[1], q[2], q[3] = t0 / norm, t1 / norm, t2 / norm, t3 / norm
+        A = np.zeros((STATE_DIM, STATE_DIM))
+        for i in range(6):
+            A[i, i] = 1.0
+        _attitude_block(A, v0 / 2, v1 / 2, v2 / 2)
+        _apat(A, P)
+    w, a, b, c = q[0], q[1], q[2], q[3]
+    R[0, 0] = w * w + a * a - b * b - c * c
+    R[0, 1] = 2 * a * b - 2 * w * c
+    R[0, 2] = 2 * a * c + 2 * w * b
+    R[1, 0] = 2 * a * b + 2 * w * c
+    R[1, 1] = w * w - a * a + b * b - c * c
+    R[1, 2] = 2 * b * c - 2 * w * a
+    R[2, 0] = 2 * a * c - 2 * w * b
+    R[2, 1] = 2 * b * c + 2 * w * a
+    R[2, 2] = w * w - a * a - b * b + c * c
+    S[ID0] = 0.0
+    S[ID1] = 0.0
+    S[ID2] = 0.0
+    _bound_symmetric(P)
+    upd[0] = 0
+    return True

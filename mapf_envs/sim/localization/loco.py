@@ -1,0 +1,304 @@
+"""Loco Positioning System (UWB) measurement models: TDoA2, TDoA3 and TWR.
+
+What the Loco deck hands the Kalman filter, per drone, from the true positions:
+
+* **TDoA2** (``"tdoa2"``): the anchors transmit in a fixed TDMA round: 8 slots of 2 ms,
+  a 16 ms frame (Bitcraze, "TDoA Anchor protocol V2"). Each packet the tag receives gives
+  one time difference between that anchor and the previously received one
+  (``lpsTdoa2Tag.c``): 500 measurements/s, 62.5 Hz per consecutive pair. Anchor 0 is the
+  TDMA master: when it is down every anchor stops ("TDoA2 vs TDoA3").
+* **TDoA3** (``"tdoa3"``): each anchor transmits at random times, on average
+  ``400 / n_anchors`` Hz capped at 50 Hz (``uwb_tdoa_anchor3.c``: ``SYSTEM_TX_FREQ`` 400,
+  ``ANCHOR_MAX_TX_FREQ`` 50, delay jitter +-5 ms), so 8 anchors give 400 packets/s. The tag
+  pairs each packet with a randomly chosen other anchor (the TDoA engine's random
+  matching). Packets that overlap in the air (``collision_ms``) are lost, or received with
+  a degraded time stamp, or fine, with equal odds: Bitcraze states TDoA3 is slightly less
+  precise than TDoA2 for this reason.
+* **TWR** (``"twr"``): the tag ranges one anchor at a time, round robin; each exchange
+  (poll, answer, final, report) is a few ms. Bitcraze documents no rate that we found;
+  ``twr_rate_hz`` defaults to 250 ranges/s (about 4 ms per exchange, 31 Hz per anchor with
+  8 anchors). A dead anchor costs its slot (the exchange times out).
+
+Errors of one range ``|p - a|``: Gaussian time-stamp noise ``range_std``; a constant
+per-anchor offset ``anchor_bias_std`` (antenna-delay calibration, drawn per world); with
+probability ``nlos_prob`` a multipath / non-line-of-sight *delay* (always positive,
+Lomax-distributed: scale ``nlos_scale``, shape ``nlos_shape``, so heavy-tailed); packets
+lost with ``packet_loss``; anchors listed in ``dead_anchors`` never transmit. A TDoA is the
+difference of two such ranges. The filter is told the firmware's noise figures
+(``filter_std``): 0.15 m for TDoA (``TDOA_ENGINE_MEASUREMENT_NOISE_STD``, 0.30 m with the
+long-range option) and 0.25 m for TWR (``lpsTwrTag.c``). The TWR tag's own outlier check
+(distance vs the mean of the last 32) is not modelled; TDoA samples go through the
+filter's ``outlierFilterTdoa`` in :mod:`.kalman`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .measurements import DISTANCE, TDOA, Events
+
+MODES = ("tdoa2", "tdoa3", "twr")
+"""the Loco modes."""
+TDOA2_SLOT_MS = 2.0
+"""ms, TDoA2 TDMA slot (8 slots, 16 ms frame)."""
+TDOA3_SYSTEM_TX_HZ = 400.0
+"""Hz, TDoA3 anchors' aggregate transmit rate (``SYSTEM_TX_FREQ``)."""
+TDOA3_ANCHOR_MAX_TX_HZ = 50.0
+"""Hz, TDoA3 per-anchor cap (``ANCHOR_MAX_TX_FREQ``)."""
+TDOA3_JITTER_MS = 5.0
+"""ms, half-width of the TDoA3 transmit-delay randomisation."""
+
+
+@dataclass(frozen=True)
+class LocoConfig:
+    """Loco measurement model (metres, milliseconds, hertz); see the module docstring."""
+
+    mode: str = "tdoa2"
+    """"tdoa2", "tdoa3" or "twr"."""
+    range_std: float = 0.07
+    """m, Gaussian noise of one range (a TDoA has sqrt(2) times it, 0.10 m)."""
+    anchor_bias_std: float = 0.03
+    """m, std of each anchor's constant range offset (drawn once per world)."""
+    nlos_prob: float = 0.03
+    """probability that a range carries a multipath / NLOS delay."""
+    nlos_scale: float = 0.15
+    """m, Lomax scale of that delay (mean ``scale / (shape - 1)`` = 0.1 m)."""
+    nlos_shape: float = 2.5
+    """Lomax shape (smaller: heavier tail)."""
+    packet_loss: float = 0.02
+    """probability that a packet (or a TWR exchange) is not received."""
+    dead_anchors: tuple[int, ...] = ()
+    """anchor ids that never transmit."""
+    filter_std: float | None = None
+    """m, noise std given to the filter; None: the firmware's (0.15 TDoA, 0.25 TWR)."""
+    twr_rate_hz: float = 250.0
+    """Hz, TWR ranging exchanges per second (all anchors together)."""
+    collision_ms: float = 0.2
+    """ms, TDoA3 packets closer than this in time collide."""
+    collision_noise_factor: float = 3.0
+    """TDoA3: noise multiplier of a collided packet that is still received."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"LocoConfig.mode must be one of {MODES}, got {self.mode!r}")
+        for name in ("range_std", "anchor_bias_std", "nlos_scale", "collision_ms"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"LocoConfig.{name} must be finite and >= 0, got {v!r}")
+        for name in ("nlos_prob", "packet_loss"):
+            v = getattr(self, name)
+            if not 0.0 <= v < 1.0:
+                raise ValueError(f"LocoConfig.{name} must be in [0, 1), got {v!r}")
+        if not self.nlos_shape > 1.0:
+            raise ValueError(f"LocoConfig.nlos_shape must be > 1, got {self.nlos_shape!r}")
+        if not self.twr_rate_hz > 0.0:
+            raise ValueError(f"LocoConfig.twr_rate_hz must be > 0, got {self.twr_rate_hz!r}")
+
+    @property
+    def std_for_filter(self) -> float:
+        """m, the measurement noise std the onboard filter assumes."""
+        if self.filter_std is not None:
+            return self.filter_std
+        return 0.25 if self.mode == "twr" else 0.15
+
+
+@dataclass
+class LocoState:
+    """What the measurement model carries between blocks (per world ``b``, filter ``m``)."""
+
+    bias: np.ndarray
+    """(B, K) m, each anchor's range offset."""
+    prev_anchor: np.ndarray
+    """(M,) TDoA2: the last anchor each tag received (-1: none yet)."""
+    next_tx: np.ndarray
+    """(B, K) ms, TDoA3: each anchor's next transmit time."""
+    twr_next: np.ndarray
+    """(M,) TWR: the next anchor each tag ranges."""
+    twr_time: float = 0.0
+    """ms, TWR: time of the next exchange."""
+    alive: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    """(K,) anchors that transmit."""
+
+
+def init_state(
+    cfg: LocoConfig, anchors: np.ndarray, n_worlds: int, n_per_world: int, rng: np.random.Generator
+) -> LocoState:
+    """Fresh model state: anchor offsets drawn from ``rng``, TDoA3 anchors at random phases,
+    TWR tags starting at anchor 0."""
+    k = anchors.shape[0]
+    if cfg.mode == "tdoa2" and k > 8:
+        raise ValueError(f"TDoA2 supports at most 8 anchors, got {k}")
+    for a in cfg.dead_anchors:
+        if not 0 <= a < k:
+            raise ValueError(f"LocoConfig.dead_anchors: {a} is not an anchor id (0..{k - 1})")
+    alive = np.ones(k, bool)
+    alive[list(cfg.dead_anchors)] = False
+    m = n_worlds * n_per_world
+    period = _tdoa3_period_ms(int(alive.sum()))
+    return LocoState(
+        bias=rng.normal(0.0, cfg.anchor_bias_std, (n_worlds, k)),
+        prev_anchor=np.full(m, -1, np.int64),
+        next_tx=rng.uniform(0.0, period, (n_worlds, k)),
+        twr_next=np.zeros(m, np.int64),
+        alive=alive,
+    )
+
+
+def _tdoa3_period_ms(n_alive: int) -> float:
+    freq = min(TDOA3_SYSTEM_TX_HZ / max(n_alive, 1), TDOA3_ANCHOR_MAX_TX_HZ)
+    return 1000.0 / freq
+
+
+def measured_ranges(cfg: LocoConfig, anchors, bias, pos, anchor_id, world, rng) -> np.ndarray:
+    """(E,) m: measured ranges from positions ``pos`` (E, 3) to anchors ``anchor_id`` (E,)
+    in worlds ``world`` (E,): true distance + Gaussian noise + anchor offset + NLOS delay."""
+    e = pos.shape[0]
+    d = np.linalg.norm(pos - anchors[anchor_id], axis=1)
+    d += rng.normal(0.0, cfg.range_std, e) + bias[world, anchor_id]
+    nlos = rng.random(e) < cfg.nlos_prob
+    if np.any(nlos):
+        u = rng.random(int(nlos.sum()))
+        d[nlos] += cfg.nlos_scale * ((1.0 - u) ** (-1.0 / cfg.nlos_shape) - 1.0)
+    return d
+
+
+def loco_events(
+    cfg: LocoConfig,
+    anchors: np.ndarray,
+    state: LocoState,
+    t0_ms: int,
+    pos: np.ndarray,
+    n_per_world: int,
+    rng: np.random.Generator,
+) -> Events:
+    """The Loco measurements of the block ``[t0_ms, t0_ms + T)`` ms.
+
+    ``pos`` (T, M, 3) m: the true position of each filter instance at each 1 ms tick
+    (M = worlds x ``n_per_world``). Updates ``state``. Returns :class:`Events` with ticks
+    relative to ``t0_ms``."""
+    if cfg.mode == "tdoa2":
+        return _tdoa2(cfg, anchors, state, t0_ms, pos, n_per_world, rng)
+    if cfg.mode == "tdoa3":
+        return _tdoa3(cfg, anchors, state, t0_ms, pos, n_per_world, rng)
+    return _twr(cfg, anchors, state, t0_ms, pos, n_per_world, rng)
+
+
+def _tdoa_values(cfg, anchors, state, pos_ev, a0, a1, world, rng, noise_factor=None):
+    r1 = measured_ranges(cfg, anchors, state.bias, pos_ev, a1, world, rng)
+    if noise_factor is not None:
+        r1 += rng.normal(0.0, 1.0, r1.shape[0]) * cfg.range_std * (noise_factor - 1.0)
+    r0 = measured_ranges(cfg, anchors, state.bias, pos_ev, a0, world, rng)
+    return r1 - r0
+
+
+def _tdoa2(cfg, anchors, state, t0_ms, pos, n_per_world, rng) -> Events:
+    n_ms, m_count = pos.shape[0], pos.shape[1]
+    k = anchors.shape[0]
+    first = math.ceil(t0_ms / TDOA2_SLOT_MS)
+    last = math.ceil((t0_ms + n_ms) / TDOA2_SLOT_MS)
+    slots = np.arange(first, last)
+    if slots.size == 0 or not state.alive[0]:
+        return Events.empty()
+    slot_anchor = slots % 8
+    present = slot_anchor < k
+    slots, slot_anchor = slots[present], slot_anchor[present]
+    tick = (np.floor(slots * TDOA2_SLOT_MS) - t0_ms).astype(np.int64)
+    recv = rng.random((m_count, slots.size)) >= cfg.packet_loss
+    recv &= state.alive[slot_anchor][None, :]
+    mi, si = np.nonzero(recv)  # sorted by m, then slot
+    if mi.size == 0:
+        return Events.empty()
+    cur = slot_anchor[si]
+    prev = np.empty_like(cur)
+    prev[1:] = cur[:-1]
+    starts = np.ones(mi.size, bool)
+    starts[1:] = mi[1:] != mi[:-1]
+    prev[starts] = state.prev_anchor[mi[starts]]
+    ends = np.ones(mi.size, bool)
+    ends[:-1] = mi[1:] != mi[:-1]
+    state.prev_anchor[mi[ends]] = cur[ends]
+    ok = (prev >= 0) & (prev != cur)
+    mi, si, cur, prev = mi[ok], si[ok], cur[ok], prev[ok]
+    t = tick[si]
+    world = mi // n_per_world
+    val = _tdoa_values(cfg, anchors, state, pos[t, mi], prev, cur, world, rng)
+    return Events.build(t, mi, TDOA, prev, cur, val, cfg.std_for_filter)
+
+
+def _tdoa3(cfg, anchors, state, t0_ms, pos, n_per_world, rng) -> Events:
+    n_ms = pos.shape[0]
+    n_worlds, k = state.next_tx.shape
+    alive_ids = np.flatnonzero(state.alive)
+    if alive_ids.size < 2:
+        return Events.empty()
+    period = _tdoa3_period_ms(alive_ids.size)
+    t_end = t0_ms + n_ms
+    rounds = int(n_ms / (period - TDOA3_JITTER_MS)) + 2
+    delays = period + rng.uniform(-TDOA3_JITTER_MS, TDOA3_JITTER_MS, (n_worlds, k, rounds))
+    times = state.next_tx[:, :, None] + np.concatenate(
+        [np.zeros((n_worlds, k, 1)), np.cumsum(delays[:, :, :-1], axis=2)], axis=2
+    )
+    inside = times < t_end
+    n_in = inside.sum(axis=2)
+    state.next_tx = np.take_along_axis(times, n_in[:, :, None], axis=2)[:, :, 0]
+    inside &= state.alive[None, :, None]
+    bw, ka, _ = np.nonzero(inside)
+    tt = times[inside]
+    if tt.size == 0:
+        return Events.empty()
+    # collisions within a world: a neighbour in time closer than collision_ms
+    order = np.lexsort((tt, bw))
+    bw, ka, tt = bw[order], ka[order], tt[order]
+    close = np.zeros(tt.size, bool)
+    if tt.size > 1:
+        near = (np.diff(tt) < cfg.collision_ms) & (bw[1:] == bw[:-1])
+        close[1:] |= near
+        close[:-1] |= near
+    # every drone of the world hears every packet
+    n = n_per_world
+    mi = (bw[:, None] * n + np.arange(n)[None, :]).ravel()
+    pk = np.repeat(np.arange(tt.size), n)
+    outcome = rng.integers(0, 3, pk.size)  # collided: 0 lost, 1 degraded, 2 fine
+    keep = rng.random(pk.size) >= cfg.packet_loss
+    keep &= ~(close[pk] & (outcome == 0))
+    # the other anchor: random among the alive others, also heard by the tag
+    cur = ka[pk]
+    idx = np.searchsorted(alive_ids, cur)
+    pick = rng.integers(0, alive_ids.size - 1, pk.size)
+    pick = pick + (pick >= idx)
+    other = alive_ids[pick]
+    keep &= rng.random(pk.size) >= cfg.packet_loss  # the tag heard the other anchor too
+    mi, pk, cur, other = mi[keep], pk[keep], cur[keep], other[keep]
+    degraded = close[pk] & (outcome[keep] == 1)
+    t = (np.floor(tt[pk]) - t0_ms).astype(np.int64)
+    t = np.clip(t, 0, n_ms - 1)
+    world = mi // n
+    factor = np.where(degraded, cfg.collision_noise_factor, 1.0)
+    val = _tdoa_values(cfg, anchors, state, pos[t, mi], other, cur, world, rng, factor)
+    return Events.build(t, mi, TDOA, other, cur, val, cfg.std_for_filter)
+
+
+def _twr(cfg, anchors, state, t0_ms, pos, n_per_world, rng) -> Events:
+    n_ms = pos.shape[0]
+    k = anchors.shape[0]
+    period = 1000.0 / cfg.twr_rate_hz
+    if state.twr_time < t0_ms:
+        state.twr_time = float(t0_ms)
+    n_ex = max(0, math.ceil((t0_ms + n_ms - state.twr_time) / period))
+    times = state.twr_time + period * np.arange(n_ex)
+    state.twr_time += period * n_ex
+    if n_ex == 0:
+        return Events.empty()
+    anchor = (state.twr_next[:, None] + np.arange(n_ex)[None, :]) % k  # (M, n_ex)
+    state.twr_next = (state.twr_next + n_ex) % k
+    ok = rng.random(anchor.shape) >= cfg.packet_loss
+    ok &= state.alive[anchor]
+    mi, ei = np.nonzero(ok)
+    a = anchor[mi, ei]
+    t = np.clip((np.floor(times[ei]) - t0_ms).astype(np.int64), 0, n_ms - 1)
+    world = mi // n_per_world
+    val = measured_ranges(cfg, anchors, state.bias, pos[t, mi], a, world, rng)
+    return Events.build(t, mi, DISTANCE, a, 0, val, cfg.std_for_filter)

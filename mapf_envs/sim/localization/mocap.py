@@ -1,0 +1,65 @@
+"""Motion capture: an external position sent to the Crazyflie over the radio.
+
+A camera system (Vicon, OptiTrack, Qualisys) tracks markers on the drone and a ground
+computer streams the position with ``send_extpos`` at about ``rate_hz`` = 100 Hz; the
+firmware fuses it with ``kalmanCoreUpdateWithPosition`` and the noise std of its parameter
+``locSrv.extPosStdDev`` (default 0.01 m). The measurement is the true position of
+``latency_ms`` earlier (camera exposure, processing, radio; 10 ms by default) plus Gaussian
+noise of ``noise_std`` (about a millimetre). Attitude (``send_extpose``) is not modelled.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .measurements import POSITION, Events
+
+
+@dataclass(frozen=True)
+class MocapConfig:
+    """Motion-capture model (metres, hertz, milliseconds)."""
+
+    rate_hz: float = 100.0
+    """Hz, positions sent per second."""
+    noise_std: float = 0.001
+    """m, per-axis noise of a position."""
+    latency_ms: int = 10
+    """ms, age of a position when the filter fuses it."""
+    filter_std: float = 0.01
+    """m, the std the firmware assumes (``locSrv.extPosStdDev``)."""
+
+    def __post_init__(self) -> None:
+        if not self.rate_hz > 0:
+            raise ValueError(f"MocapConfig.rate_hz must be > 0, got {self.rate_hz!r}")
+        if not (math.isfinite(self.noise_std) and self.noise_std >= 0):
+            raise ValueError(f"MocapConfig.noise_std must be >= 0, got {self.noise_std!r}")
+        if not (isinstance(self.latency_ms, int) and self.latency_ms >= 0):
+            raise ValueError(f"MocapConfig.latency_ms must be an int >= 0, got {self.latency_ms!r}")
+        if not self.filter_std > 0:
+            raise ValueError(f"MocapConfig.filter_std must be > 0, got {self.filter_std!r}")
+
+
+def mocap_events(
+    cfg: MocapConfig, t0_ms: int, pos_hist: np.ndarray, rng: np.random.Generator
+) -> Events:
+    """The positions fused in the block ``[t0_ms, t0_ms + T)`` ms.
+
+    ``pos_hist`` (latency + T, M, 3) m: true positions at 1 ms ticks, starting
+    ``latency_ms`` before ``t0_ms``. Positions are sent at multiples of ``1000 / rate_hz``
+    ms."""
+    lat = cfg.latency_ms
+    n_ms, m = pos_hist.shape[0] - lat, pos_hist.shape[1]
+    period = 1000.0 / cfg.rate_hz
+    k0 = math.ceil(t0_ms / period)
+    k1 = math.ceil((t0_ms + n_ms) / period)
+    ticks = (np.floor(np.arange(k0, k1) * period) - t0_ms).astype(np.int64)
+    ticks = ticks[(ticks >= 0) & (ticks < n_ms)]
+    if ticks.size == 0:
+        return Events.empty()
+    t = np.repeat(ticks, m)
+    mi = np.tile(np.arange(m), ticks.size)
+    val = pos_hist[t, mi] + rng.normal(0.0, cfg.noise_std, (t.size, 3))
+    return Events.build(t, mi, POSITION, 0, 0, val, cfg.filter_std)
