@@ -1,0 +1,260 @@
+"""Measurement models (Loco, Lighthouse, mocap, IMU) and the estimator's hover accuracy."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mapf_envs.sim.localization import Estimator, kalman
+from mapf_envs.sim.localization.anchors import corner_anchors, floor_anchors
+from mapf_envs.sim.localization.imu import ImuConfig, window_means
+from mapf_envs.sim.localization.lighthouse import (
+    SENSOR_POSITIONS,
+    LighthouseConfig,
+    default_base_stations,
+    lighthouse_events,
+)
+from mapf_envs.sim.localization.loco import LocoConfig, init_state, loco_events
+from mapf_envs.sim.localization.measurements import DISTANCE, TDOA
+from mapf_envs.sim.localization.mocap import MocapConfig, mocap_events
+
+EXACT = dict(range_std=0.0, anchor_bias_std=0.0, nlos_prob=0.0, packet_loss=0.0)
+ANCHORS = corner_anchors()
+
+
+def still(points, n_ms):
+    return np.repeat(np.asarray(points, float)[None], n_ms, 0)
+
+
+def run_loco(cfg, pos, n_per_world=None, seed=0, t0=1):
+    m = pos.shape[1]
+    n = n_per_world or m
+    rng = np.random.default_rng(seed)
+    st = init_state(cfg, ANCHORS, m // n, n, rng)
+    return loco_events(cfg, ANCHORS, st, t0, pos, n, rng), st
+
+
+def test_tdoa2_round_robin_pairs_rate_and_values():
+    pos = still([[1.0, 0.7, 0.9], [0.3, 1.5, 1.2]], 1000)
+    ev, _ = run_loco(LocoConfig(mode="tdoa2", **EXACT), pos)
+    assert np.all(ev.kind == TDOA)
+    per_drone = np.bincount(ev.m)
+    assert per_drone.tolist() == [499, 499]  # 500 packets/s, the first has no predecessor
+    assert np.all(ev.i1 == (ev.i0 + 1) % 8)
+    p = pos[0, ev.m]
+    exp = np.linalg.norm(p - ANCHORS[ev.i1], axis=1) - np.linalg.norm(p - ANCHORS[ev.i0], axis=1)
+    assert np.allclose(ev.val[:, 0], exp) and np.all(ev.std == 0.15)
+    assert np.all(np.diff(ev.tick) >= 0)
+
+
+def test_tdoa2_dead_anchors():
+    pos = still([[1.0, 1.0, 1.0]], 200)
+    ev, _ = run_loco(LocoConfig(mode="tdoa2", dead_anchors=(3,), **EXACT), pos)
+    assert 3 not in ev.i0 and 3 not in ev.i1
+    assert np.any((ev.i0 == 2) & (ev.i1 == 4))
+    ev0, _ = run_loco(LocoConfig(mode="tdoa2", dead_anchors=(0,), **EXACT), pos)
+    assert ev0.tick.size == 0  # anchor 0 is the TDMA master
+
+
+def test_tdoa3_rate_random_pairs_and_values():
+    pos = still([[1.0, 0.7, 0.9]], 2000)
+    ev, _ = run_loco(LocoConfig(mode="tdoa3", collision_ms=0.0, **EXACT), pos)
+    rate = ev.tick.size / 2.0
+    assert 380 <= rate <= 420  # 8 anchors x 50 Hz
+    assert np.all(ev.i0 != ev.i1)
+    assert len(set(zip(ev.i0.tolist(), ev.i1.tolist()))) > 40  # random matching
+    p = pos[0, 0]
+    exp = np.linalg.norm(p - ANCHORS[ev.i1], axis=1) - np.linalg.norm(p - ANCHORS[ev.i0], axis=1)
+    assert np.allclose(ev.val[:, 0], exp)
+    # collisions only remove packets
+    ev_c, _ = run_loco(LocoConfig(mode="tdoa3", collision_ms=1.0, **EXACT), pos)
+    assert ev_c.tick.size < ev.tick.size
+
+
+def test_twr_round_robin_ranges():
+    pos = still([[1.0, 0.7, 0.9]], 1000)
+    ev, _ = run_loco(LocoConfig(mode="twr", **EXACT), pos)
+    assert np.all(ev.kind == DISTANCE) and ev.tick.size == 250
+    assert ev.i0[:10].tolist() == [0, 1, 2, 3, 4, 5, 6, 7, 0, 1]
+    exp = np.linalg.norm(pos[0, 0] - ANCHORS[ev.i0], axis=1)
+    assert np.allclose(ev.val[:, 0], exp) and np.all(ev.std == 0.25)
+
+
+def test_nlos_delays_are_positive_and_heavy_tailed():
+    cfg = LocoConfig(
+        mode="twr",
+        range_std=0.0,
+        anchor_bias_std=0.0,
+        nlos_prob=0.5,
+        packet_loss=0.0,
+        twr_rate_hz=1000.0,
+    )
+    pos = still([[1.0, 1.0, 1.0]], 20000)
+    ev, _ = run_loco(cfg, pos)
+    err = ev.val[:, 0] - np.linalg.norm(pos[0, 0] - ANCHORS[ev.i0], axis=1)
+    assert err.min() >= -1e-12
+    hit = err[err > 1e-12]
+    assert 0.45 < hit.size / err.size < 0.55
+    assert hit.mean() == pytest.approx(0.15 / 1.5, rel=0.15)  # Lomax mean scale/(shape-1)
+    assert np.quantile(hit, 0.999) > 8 * np.median(hit)
+
+
+def test_noise_and_seeding():
+    pos = still([[1.0, 1.0, 1.0]] * 4, 300)
+    cfg = LocoConfig(mode="tdoa2")
+    a, _ = run_loco(cfg, pos, n_per_world=2, seed=5)
+    b, _ = run_loco(cfg, pos, n_per_world=2, seed=5)
+    c, _ = run_loco(cfg, pos, n_per_world=2, seed=6)
+    assert np.array_equal(a.val, b.val) and not np.array_equal(a.val[:50], c.val[:50])
+    p = pos[0, 0]
+    exp = np.linalg.norm(p - ANCHORS[a.i1], axis=1) - np.linalg.norm(p - ANCHORS[a.i0], axis=1)
+    resid = a.val[:, 0] - exp
+    assert 0.07 < np.median(np.abs(resid)) / 0.6745 < 0.15  # sqrt(2) x 0.07 + offsets
+
+
+def test_lighthouse_angles_fov_and_occlusion():
+    bp, br = default_base_stations()
+    cfg = LighthouseConfig(angle_std=0.0, block_prob=0.0)
+    quat = np.zeros((100, 2, 4))
+    quat[..., 3] = 1.0
+    # drone 1 sits on the ray from base station 0 to drone 0, close to drone 0
+    p0 = np.array([1.0, 1.0, 1.0])
+    p1 = p0 + 0.3 * (bp[0] - p0) / np.linalg.norm(bp[0] - p0)
+    pos = still([p0, p1], 100)
+    ev = lighthouse_events(cfg, bp[None], br[None], 1, pos, quat, 2, np.random.default_rng(0))
+    assert np.all(ev.m[ev.i0 == 0] == 1)  # drone 0 hidden from base station 0
+    assert np.any((ev.m == 0) & (ev.i0 == 1))
+    assert ev.tick[(ev.m == 0)].size == 5 * 4 * 2  # 5 revolutions x 4 sensors x 2 planes
+    e = np.flatnonzero((ev.m == 0) & (ev.i1 == 2))[0]
+    loc = br[1].T @ (p0 + SENSOR_POSITIONS[2] - bp[1])
+    assert ev.val[e, 0] == pytest.approx(kalman.sweep_angle_lh2(*loc, ev.val[e, 1]), abs=1e-12)
+    behind = still([[1.0, 1.0, 1.0], [-1.0, -1.0, 2.5]], 100)
+    ev2 = lighthouse_events(cfg, bp[None], br[None], 1, behind, quat, 2, np.random.default_rng(0))
+    assert not np.any((ev2.m == 1) & (ev2.i0 == 0))  # behind base station 0
+
+
+def test_mocap_latency_and_rate():
+    cfg = MocapConfig(noise_std=0.0, latency_ms=7)
+    t = np.arange(7 + 100)
+    pos = np.zeros((107, 1, 3))
+    pos[:, 0, 0] = t * 0.001  # x in mm = history index
+    ev = mocap_events(cfg, 1, pos, np.random.default_rng(0))
+    assert ev.tick.size == 10
+    # the value fused at tick j is the truth of history row j, i.e. 7 ms before tick j
+    assert np.allclose(ev.val[:, 0], ev.tick * 0.001)
+
+
+def test_imu_window_means_hover_and_acceleration():
+    cfg = ImuConfig(acc_noise_std=0, gyro_noise_std=0)
+    z = np.zeros((1, 3))
+    q = np.array([[0.0, 0.0, 0.0, 1.0]])
+    acc, gyro = window_means(cfg, z, z, q, z, 0.01, z, z, np.random.default_rng(0))
+    assert np.allclose(acc, [[0, 0, 9.81]]) and np.allclose(gyro, 0)
+    # yawed 90 degrees, accelerating +x world at 1 m/s^2: body -y
+    qy = np.array([[0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4)]])
+    v1 = np.array([[0.01, 0.0, 0.0]])
+    acc, _ = window_means(cfg, z, v1, qy, z, 0.01, z, z, np.random.default_rng(0))
+    assert np.allclose(acc, [[0.0, -1.0, 9.81]])
+
+
+def hover_rms(system, seconds=5.0, settle=2.0, seed=0, **kw):
+    pts = np.array([[1.0, 1.0, 1.0], [0.5, 1.5, 0.8], [1.5, 0.4, 1.3]])
+    n = pts.shape[0]
+    est = Estimator(system, n, **kw)
+    est.reset(pts + 0.1, rng=np.random.default_rng(seed))
+    k = 250
+    quat = np.zeros((k, n, 4))
+    quat[..., 3] = 1.0
+    z = np.zeros((k, n, 3))
+    errs = []
+    for _ in range(int(seconds / (k * 0.002))):
+        out = est.advance(still(pts, k), z, quat, z, 0.002)
+        errs.append(np.linalg.norm(out.pos - pts, axis=-1))
+    e = np.concatenate(errs)[int(settle / 0.002) :]
+    return float(np.sqrt(np.mean(e**2)))
+
+
+@pytest.mark.parametrize(
+    "system, low, high",
+    [
+        ("loco-tdoa2", 0.005, 0.10),  # Bitcraze: about 10 cm
+        ("loco-tdoa3", 0.005, 0.10),
+        ("loco-twr", 0.005, 0.10),
+        ("lighthouse", 0.0005, 0.02),  # sub-cm to cm
+        ("mocap", 0.0, 0.005),  # mm
+    ],
+)
+def test_static_hover_accuracy_per_system(system, low, high):
+    rms = hover_rms(system)
+    assert low <= rms <= high, f"{system}: RMS {rms:.4f} m"
+
+
+def test_floor_anchors_lose_the_height():
+    good = hover_rms("loco-tdoa2", seed=1)
+    bad = hover_rms("loco-tdoa2", seed=1, anchors=np.vstack([floor_anchors()]))
+    assert bad > 2 * good
+
+
+def test_slow_circle_tracked_with_a_consistent_imu():
+    n, dt, k = 1, 0.002, 250
+    est = Estimator("loco-tdoa2", n)
+    radius, w, c = 0.5, 0.6, np.array([1.0, 1.0, 1.0])
+    est.reset(c + [radius, 0, 0], rng=np.random.default_rng(3))
+    errs = []
+    for b in range(16):
+        t = (b * k + np.arange(1, k + 1)) * dt
+        pos = np.stack(
+            [c[0] + radius * np.cos(w * t), c[1] + radius * np.sin(w * t), np.full_like(t, c[2])], 1
+        )
+        vel = np.stack([-radius * w * np.sin(w * t), radius * w * np.cos(w * t), 0 * t], 1)
+        acc = -(w**2) * (pos - c)
+        thrust = acc + [0, 0, 9.81]
+        zb = thrust / np.linalg.norm(thrust, axis=1, keepdims=True)
+        # quaternion rotating e_z onto zb (yaw 0)
+        axis = np.cross([0, 0, 1.0], zb)
+        ang = np.arccos(zb[:, 2])
+        nrm = np.linalg.norm(axis, axis=1, keepdims=True)
+        axis = np.where(nrm > 0, axis / np.maximum(nrm, 1e-12), 0)
+        quat = np.concatenate([axis * np.sin(ang / 2)[:, None], np.cos(ang / 2)[:, None]], 1)
+        out = est.advance(pos[:, None], vel[:, None], quat[:, None], np.zeros((k, 1, 3)), dt)
+        errs.append(np.linalg.norm(out.pos[:, 0] - pos, axis=1))
+    e = np.concatenate(errs)[1000:]
+    assert np.sqrt(np.mean(e**2)) < 0.12
+
+
+def test_estimator_is_seeded_and_checks_its_input():
+    a = hover_rms("loco-tdoa3", seconds=1.0, settle=0.5, seed=4)
+    b = hover_rms("loco-tdoa3", seconds=1.0, settle=0.5, seed=4)
+    assert a == b
+    est = Estimator("mocap", 2)
+    with pytest.raises(RuntimeError):
+        est.advance(
+            np.zeros((1, 2, 3)),
+            np.zeros((1, 2, 3)),
+            np.zeros((1, 2, 4)),
+            np.zeros((1, 2, 3)),
+            0.002,
+        )
+    est.reset(np.ones((2, 3)))
+    with pytest.raises(ValueError, match="pos must be"):
+        est.advance(
+            np.zeros((1, 3, 3)),
+            np.zeros((1, 2, 3)),
+            np.zeros((1, 2, 4)),
+            np.zeros((1, 2, 3)),
+            0.002,
+        )
+    with pytest.raises(ValueError, match="whole number of ms"):
+        est.advance(
+            np.zeros((1, 2, 3)),
+            np.zeros((1, 2, 3)),
+            np.zeros((1, 2, 4)),
+            np.zeros((1, 2, 3)),
+            0.0025,
+        )
+    with pytest.raises(ValueError, match="system must be"):
+        Estimator("gps", 1)
+    with pytest.raises(ValueError, match="mode"):
+        LocoConfig(mode="tdoa4")
