@@ -107,12 +107,11 @@ def test_predict_by_hand_level_moving_forward():
     # covariance entries of A P A' with P = I: A[X,PX] = dt, A[Z,PZ] = dt, A[Z,D1] = -px dt
     assert P[0, 3] == pytest.approx(dt, abs=1e-15)
     assert P[2, 2] == pytest.approx(1 + 2 * dt**2, abs=1e-15)
+    # A[Y,D2] = px dt, A[D2,D0] = A[D2,D1] = 0
     assert P[1, 8] == pytest.approx(dt, abs=1e-15)
     # body velocity from attitude error: A[PX,D1] = g R22 dt (times A[D1,D1] ~ 1)
     assert P[3, 7] == pytest.approx(kalman.GRAVITY * dt, rel=1e-5)
-    assert P[4, 6] == pytest.approx(
-        -kalman.GRAVITY * dt, rel=1e-5
-    )  # A[Y,D2] = px dt, A[D2,D0] = A[D2,D1] = 0
+    assert P[4, 6] == pytest.approx(-kalman.GRAVITY * dt, rel=1e-5)
 
 
 def test_process_noise_by_hand():
