@@ -139,6 +139,27 @@ def test_finalize_moves_the_attitude_error_into_the_quaternion():
     assert upd[0] == 0 and not kalman.finalize(S, q, R, P, upd)
 
 
+def test_finalize_rotates_the_covariance_as_the_firmware():
+    S, q, R, P, upd = fresh()
+    rng = np.random.default_rng(2)
+    M = rng.normal(0, 0.1, (9, 9))
+    P[:] = M @ M.T + 0.01 * np.eye(9)
+    v = np.array([0.01, -0.02, 0.03])
+    S[6:] = v
+    upd[0] = 1
+    d0, d1, d2 = v / 2
+    A = np.eye(9)
+    A[6:, 6:] = [
+        [1 - d1 * d1 / 2 - d2 * d2 / 2, d2 + d0 * d1 / 2, -d1 + d0 * d2 / 2],
+        [-d2 + d0 * d1 / 2, 1 - d0 * d0 / 2 - d2 * d2 / 2, d0 + d1 * d2 / 2],
+        [d1 + d0 * d2 / 2, -d0 + d1 * d2 / 2, 1 - d0 * d0 / 2 - d1 * d1 / 2],
+    ]
+    exp = A @ P @ A.T
+    exp = 0.5 * exp + 0.5 * exp.T
+    kalman.finalize(S, q, R, P, upd)
+    assert np.allclose(P, exp, atol=1e-15)
+
+
 def test_outlier_filter_opens_closes_and_rejects():
     a0, a1 = np.zeros(3), np.array([2.0, 0.0, 0.0])
     of = np.array([0.0, 1.0, 0.0])  # outlierFilterTdoaReset

@@ -306,34 +306,34 @@ class Estimator:
                 raise ValueError(f"Estimator.advance: {name} must be (K, {m}, {w}), got {a.shape}")
         k = arrs[0].shape[0]
         n_ms = k * r
-        ms = [np.repeat(a, r, axis=0) for a in arrs]
         L = self.tail
-        ext = [
-            np.concatenate([t, c])
-            for t, c in zip((self._pos, self._vel, self._quat, self._omega), ms)
-        ]
+        # truth per 1 ms tick, rows 0..L-1 the previous block's last L ms: row -> sample
+        both = [np.concatenate([t, a]) for t, a in zip(self._tails(), arrs)]
+        rows_all = np.arange(L + n_ms)
+        src = np.where(rows_all < L, rows_all, L + (rows_all - L) // r)
         t_start = self.t_ms + 1
         # predicts at absolute multiples of PREDICT_MS within (t_ms, t_ms + n_ms]
         first = -(-t_start // PREDICT_MS) * PREDICT_MS
         tp = np.arange(first, self.t_ms + n_ms + 1, PREDICT_MS)
         rows = tp - t_start + L
-        acc = np.zeros((tp.size, m, 3))
-        gyro = np.zeros((tp.size, m, 3))
-        for i, row in enumerate(rows):
-            om = ext[3][row - PREDICT_MS + 1 : row + 1].mean(axis=0)
-            acc[i], gyro[i] = window_means(
+        if tp.size:
+            win = src[rows[:, None] + np.arange(-PREDICT_MS + 1, 1)[None, :]]  # (P, 10)
+            om = both[3][win].mean(axis=1)
+            acc, gyro = window_means(
                 self.imu,
-                ext[1][row - PREDICT_MS],
-                ext[1][row],
-                ext[2][row - PREDICT_MS // 2],
+                both[1][src[rows - PREDICT_MS]],
+                both[1][src[rows]],
+                both[2][src[rows - PREDICT_MS // 2]],
                 om,
                 PREDICT_MS / 1000.0,
                 self.acc_bias,
                 self.gyro_bias,
                 self.rng,
             )
-        if tp.size:
             self._gyro_last = gyro[-1]
+        else:
+            acc = gyro = np.zeros((0, m, 3))
+        ext = [both[0][src], None, both[2][src] if self.system == "lighthouse" else None, None]
         ev = self._events(t_start, ext, L, n_ms)
         out_pos = np.zeros((n_ms, m, 3))
         out_vel = np.zeros((n_ms, m, 3))
@@ -368,13 +368,17 @@ class Estimator:
             out_vel,
             self.n_fused,
         )
-        self._pos, self._vel, self._quat, self._omega = (e[-L:] for e in ext)
+        tail_src = src[-L:]
+        self._pos, self._vel, self._quat, self._omega = (b[tail_src] for b in both)
         self.t_ms += n_ms
         qq = self.q  # (w, x, y, z) -> (x, y, z, w)
         quat_out = np.stack([qq[:, 1], qq[:, 2], qq[:, 3], qq[:, 0]], axis=1)
         return EstimateBlock(
             out_pos[r - 1 :: r], out_vel[r - 1 :: r], quat_out, self._gyro_last.copy()
         )
+
+    def _tails(self):
+        return self._pos, self._vel, self._quat, self._omega
 
     def _events(self, t_start: int, ext, L: int, n_ms: int) -> Events:
         pos = ext[0][L:]

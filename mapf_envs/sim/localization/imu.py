@@ -84,15 +84,16 @@ def window_means(
 ):
     """Mean IMU readings of a predict window of ``window_s`` s, for M drones.
 
-    ``vel_start``/``vel_end`` (M, 3) m/s world velocity at the window's ends, ``quat_mid``
-    (M, 4) (x, y, z, w) attitude at mid-window, ``omega_mean`` (M, 3) rad/s mean body rate.
-    Returns ``(acc (M, 3) m/s^2 body specific force, gyro (M, 3) rad/s)``."""
-    m = vel_end.shape[0]
+    ``vel_start``/``vel_end`` (..., M, 3) m/s world velocity at the window's ends,
+    ``quat_mid`` (..., M, 4) (x, y, z, w) attitude at mid-window, ``omega_mean`` (..., M, 3)
+    rad/s mean body rate (leading axes: several windows at once); ``acc_bias``/``gyro_bias``
+    (M, 3). Returns ``(acc (..., M, 3) m/s^2 body specific force, gyro (..., M, 3) rad/s)``."""
+    shape = vel_end.shape
     a_world = (vel_end - vel_start) / window_s
-    a_world[:, 2] += GRAVITY
+    a_world[..., 2] += GRAVITY
     rot = rotation_xyzw(quat_mid)
-    acc = np.einsum("mji,mj->mi", rot, a_world)
+    acc = np.einsum("...ji,...j->...i", rot, a_world)
     n = max(1, int(round(window_s * cfg.sample_hz)))
-    acc += acc_bias + rng.normal(0.0, cfg.acc_noise_std / math.sqrt(n), (m, 3))
-    gyro = omega_mean + gyro_bias + rng.normal(0.0, cfg.gyro_noise_std / math.sqrt(n), (m, 3))
+    acc += acc_bias + rng.normal(0.0, cfg.acc_noise_std / math.sqrt(n), shape)
+    gyro = omega_mean + gyro_bias + rng.normal(0.0, cfg.gyro_noise_std / math.sqrt(n), shape)
     return acc, gyro

@@ -117,6 +117,32 @@ def _apat(A, P):
 
 
 @njit(cache=True)
+def _rotate_attitude_rows_cols(A, P):
+    """P <- A P A^T for A the identity but for its attitude block A[6:9, 6:9] (the
+    ``kalmanCoreFinalize`` rotation), without the full 9 x 9 products."""
+    B = np.empty((3, STATE_DIM))  # Aa P[6:9, :]
+    for a in range(3):
+        for j in range(STATE_DIM):
+            s = 0.0
+            for k in range(3):
+                s += A[ID0 + a, ID0 + k] * P[ID0 + k, j]
+            B[a, j] = s
+    C = np.empty((3, 3))  # (Aa P[6:9, :]) restricted to the attitude columns, times Aa^T
+    for a in range(3):
+        for b in range(3):
+            s = 0.0
+            for k in range(3):
+                s += B[a, ID0 + k] * A[ID0 + b, ID0 + k]
+            C[a, b] = s
+    for a in range(3):
+        for j in range(6):
+            P[ID0 + a, j] = B[a, j]
+            P[j, ID0 + a] = B[a, j]
+        for b in range(3):
+            P[ID0 + a, ID0 + b] = C[a, b]
+
+
+@njit(cache=True)
 def _attitude_block(A, d0, d1, d2):
     """The second-order rotation of the attitude-error covariance (``predictDt`` and
     ``kalmanCoreFinalize``)."""
@@ -423,11 +449,10 @@ def finalize(S, q, R, P, upd):
         t3 = dq3 * q[0] + dq2 * q[1] - dq1 * q[2] + dq0 * q[3]
         norm = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2 + t3 * t3) + EPS
         q[0], q[1], q[2], q[3] = t0 / norm, t1 / norm, t2 / norm, t3 / norm
-        A = np.zeros((STATE_DIM, STATE_DIM))
-        for i in range(6):
-            A[i, i] = 1.0
-        _attitude_block(A, v0 / 2, v1 / 2, v2 / 2)
-        _apat(A, P)
+        # A = diag(I_6, Aa): A P A^T only touches the rows and columns of the attitude
+        Aa = np.zeros((STATE_DIM, STATE_DIM))
+        _attitude_block(Aa, v0 / 2, v1 / 2, v2 / 2)
+        _rotate_attitude_rows_cols(Aa, P)
     w, a, b, c = q[0], q[1], q[2], q[3]
     R[0, 0] = w * w + a * a - b * b - c * c
     R[0, 1] = 2 * a * b - 2 * w * c
