@@ -85,6 +85,7 @@ def run_ticks(
     ``out_pos``/``out_vel`` (n_ms, M, 3) (world frame, m and m/s); ``n_acc`` (M,) counts
     fused measurements (updated)."""
     m_count = S.shape[0]
+    work = np.empty(kalman.WORK)
     e = 0
     p = 0
     n_ev = ev_tick.shape[0]
@@ -123,16 +124,17 @@ def run_ticks(
                     ev_val[e, 0],
                     ev_std[e],
                     now,
+                    work,
                 )
                 if ok:
                     n_acc[m] += 1
             elif k == DISTANCE:
                 kalman.update_distance(
-                    S[m], P[m], upd[m : m + 1], anchors[ev_i0[e]], ev_val[e, 0], ev_std[e]
+                    S[m], P[m], upd[m : m + 1], anchors[ev_i0[e]], ev_val[e, 0], ev_std[e], work
                 )
                 n_acc[m] += 1
             elif k == POSITION:
-                kalman.update_position(S[m], P[m], upd[m : m + 1], ev_val[e], ev_std[e])
+                kalman.update_position(S[m], P[m], upd[m : m + 1], ev_val[e], ev_std[e], work)
                 n_acc[m] += 1
             elif k == SWEEP:
                 ok = kalman.update_sweep_angle(
@@ -146,6 +148,7 @@ def run_ticks(
                     ev_val[e, 1],
                     ev_val[e, 0],
                     ev_std[e],
+                    work,
                 )
                 if ok:
                     n_acc[m] += 1

@@ -117,29 +117,23 @@ def _apat(A, P):
 
 
 @njit(cache=True)
-def _rotate_attitude_rows_cols(A, P):
-    """P <- A P A^T for A the identity but for its attitude block A[6:9, 6:9] (the
-    ``kalmanCoreFinalize`` rotation), without the full 9 x 9 products."""
-    B = np.empty((3, STATE_DIM))  # Aa P[6:9, :]
-    for a in range(3):
-        for j in range(STATE_DIM):
-            s = 0.0
-            for k in range(3):
-                s += A[ID0 + a, ID0 + k] * P[ID0 + k, j]
-            B[a, j] = s
-    C = np.empty((3, 3))  # (Aa P[6:9, :]) restricted to the attitude columns, times Aa^T
-    for a in range(3):
-        for b in range(3):
-            s = 0.0
-            for k in range(3):
-                s += B[a, ID0 + k] * A[ID0 + b, ID0 + k]
-            C[a, b] = s
-    for a in range(3):
-        for j in range(6):
-            P[ID0 + a, j] = B[a, j]
-            P[j, ID0 + a] = B[a, j]
-        for b in range(3):
-            P[ID0 + a, ID0 + b] = C[a, b]
+def _rotate_attitude_rows_cols(d0, d1, d2, P):
+    """P <- A P A^T for A the identity but for its attitude block (the
+    ``kalmanCoreFinalize`` rotation by the half error ``(d0, d1, d2)``, see
+    :func:`_attitude_block`), without forming A or the full 9 x 9 products."""
+    a00, a01, a02 = 1 - d1 * d1 / 2 - d2 * d2 / 2, d2 + d0 * d1 / 2, -d1 + d0 * d2 / 2
+    a10, a11, a12 = -d2 + d0 * d1 / 2, 1 - d0 * d0 / 2 - d2 * d2 / 2, d0 + d1 * d2 / 2
+    a20, a21, a22 = d1 + d0 * d2 / 2, -d0 + d1 * d2 / 2, 1 - d0 * d0 / 2 - d1 * d1 / 2
+    for j in range(STATE_DIM):  # rows: Aa P[6:9, :]
+        p0, p1, p2 = P[ID0, j], P[ID1, j], P[ID2, j]
+        P[ID0, j] = a00 * p0 + a01 * p1 + a02 * p2
+        P[ID1, j] = a10 * p0 + a11 * p1 + a12 * p2
+        P[ID2, j] = a20 * p0 + a21 * p1 + a22 * p2
+    for i in range(STATE_DIM):  # columns: (.) Aa^T
+        p0, p1, p2 = P[i, ID0], P[i, ID1], P[i, ID2]
+        P[i, ID0] = a00 * p0 + a01 * p1 + a02 * p2
+        P[i, ID1] = a10 * p0 + a11 * p1 + a12 * p2
+        P[i, ID2] = a20 * p0 + a21 * p1 + a22 * p2
 
 
 @njit(cache=True)
@@ -286,6 +280,32 @@ def scalar_update(S, P, upd, h, error, std):
     return K
 
 
+WORK = 2 * STATE_DIM
+"""length of the scratch buffer ``work`` the update functions accept (to avoid allocating)."""
+
+
+@njit(cache=True)
+def _update_xyz(S, P, upd, hx, hy, hz, error, std, work):
+    """:func:`scalar_update` for a Jacobian with only position entries ``(hx, hy, hz)`` (all
+    of our measurement models), using ``work`` (:data:`WORK`,) as scratch: the same
+    arithmetic with the zero terms of ``P h`` left out."""
+    r = std * std
+    pht = work[:STATE_DIM]
+    K = work[STATE_DIM:]
+    for i in range(STATE_DIM):
+        pht[i] = P[i, IX] * hx + P[i, IY] * hy + P[i, IZ] * hz
+    hph = hx * pht[IX] + hy * pht[IY] + hz * pht[IZ]
+    hphr = hph + r
+    for i in range(STATE_DIM):
+        K[i] = pht[i] / hphr
+        S[i] += K[i] * error
+    for i in range(STATE_DIM):
+        for j in range(STATE_DIM):
+            P[i, j] += -K[i] * pht[j] - pht[i] * K[j] + hphr * K[i] * K[j]
+    _bound_symmetric(P)
+    upd[0] = 1
+
+
 @njit(cache=True)
 def tdoa_jacobian(S, anchor0, anchor1):
     """Prediction ``d1 - d0`` (m) and position Jacobian (3,) of a TDoA measurement between
@@ -338,45 +358,48 @@ def outlier_filter_tdoa(of, anchor0, anchor1, distance_diff, error, std, now_ms)
 
 
 @njit(cache=True)
-def update_tdoa(S, P, upd, of, anchor0, anchor1, distance_diff, std, now_ms):
+def update_tdoa(S, P, upd, of, anchor0, anchor1, distance_diff, std, now_ms, work=None):
     """``kalmanCoreUpdateWithTdoa`` (``mm_tdoa.c``) with the integrator outlier filter:
     measurement ``distance_diff = |p - anchor1| - |p - anchor0|`` (m), noise ``std`` (m).
-    Returns True when the sample passed :func:`outlier_filter_tdoa` and was fused."""
+    Returns True when the sample passed :func:`outlier_filter_tdoa` and was fused.
+    ``work``: optional scratch (:data:`WORK`,), as for every update below."""
     predicted, hx, hy, hz, ok = tdoa_jacobian(S, anchor0, anchor1)
     if not ok:
         return False
     error = distance_diff - predicted
     if not outlier_filter_tdoa(of, anchor0, anchor1, distance_diff, error, std, now_ms):
         return False
-    h = np.zeros(STATE_DIM)
-    h[IX], h[IY], h[IZ] = hx, hy, hz
-    scalar_update(S, P, upd, h, error, std)
+    if work is None:
+        work = np.empty(WORK)
+    _update_xyz(S, P, upd, hx, hy, hz, error, std, work)
     return True
 
 
 @njit(cache=True)
-def update_distance(S, P, upd, anchor, distance, std):
+def update_distance(S, P, upd, anchor, distance, std, work=None):
     """``kalmanCoreUpdateWithDistance`` (``mm_distance.c``): a range ``distance`` (m) to
     ``anchor`` (3,) m, noise ``std`` (m); Jacobian the unit vector from the anchor
     (``(1, 0, 0)`` on the anchor itself)."""
     dx, dy, dz = S[IX] - anchor[0], S[IY] - anchor[1], S[IZ] - anchor[2]
     pred = math.sqrt(dx * dx + dy * dy + dz * dz)
-    h = np.zeros(STATE_DIM)
     if pred != 0.0:
-        h[IX], h[IY], h[IZ] = dx / pred, dy / pred, dz / pred
+        hx, hy, hz = dx / pred, dy / pred, dz / pred
     else:
-        h[IX] = 1.0
-    scalar_update(S, P, upd, h, distance - pred, std)
+        hx, hy, hz = 1.0, 0.0, 0.0
+    if work is None:
+        work = np.empty(WORK)
+    _update_xyz(S, P, upd, hx, hy, hz, distance - pred, std, work)
 
 
 @njit(cache=True)
-def update_position(S, P, upd, pos, std):
+def update_position(S, P, upd, pos, std, work=None):
     """``kalmanCoreUpdateWithPosition`` (``mm_position.c``): an external position ``pos``
     (3,) m (motion capture), fused as three scalar updates x, y, z with noise ``std`` m."""
-    for i in range(3):
-        h = np.zeros(STATE_DIM)
-        h[IX + i] = 1.0
-        scalar_update(S, P, upd, h, pos[i] - S[IX + i], std)
+    if work is None:
+        work = np.empty(WORK)
+    _update_xyz(S, P, upd, 1.0, 0.0, 0.0, pos[0] - S[IX], std, work)
+    _update_xyz(S, P, upd, 0.0, 1.0, 0.0, pos[1] - S[IY], std, work)
+    _update_xyz(S, P, upd, 0.0, 0.0, 1.0, pos[2] - S[IZ], std, work)
 
 
 @njit(cache=True)
@@ -392,7 +415,9 @@ def sweep_angle_lh2(x, y, z, t):
 
 
 @njit(cache=True)
-def update_sweep_angle(S, R, P, upd, sensor_body, rotor_pos, rotor_rot, t, measured, std):
+def update_sweep_angle(
+    S, R, P, upd, sensor_body, rotor_pos, rotor_rot, t, measured, std, work=None
+):
     """``kalmanCoreUpdateWithSweepAngles`` (``mm_sweep_angles.c``): one LH2 sweep angle
     ``measured`` (rad) of the deck sensor at ``sensor_body`` (3,) m (body frame), from the
     base station at ``rotor_pos`` (3,) m with rotation ``rotor_rot`` (3, 3) (rotor ->
@@ -421,10 +446,12 @@ def update_sweep_angle(S, R, P, upd, sensor_body, rotor_pos, rotor_rot, t, measu
     g0 = (-y - x * z * qq) / r2
     g1 = (x - y * z * qq) / r2
     g2 = qq
-    h = np.zeros(STATE_DIM)
-    for i in range(3):
-        h[IX + i] = rotor_rot[i, 0] * g0 + rotor_rot[i, 1] * g1 + rotor_rot[i, 2] * g2
-    scalar_update(S, P, upd, h, error, std)
+    hx = rotor_rot[0, 0] * g0 + rotor_rot[0, 1] * g1 + rotor_rot[0, 2] * g2
+    hy = rotor_rot[1, 0] * g0 + rotor_rot[1, 1] * g1 + rotor_rot[1, 2] * g2
+    hz = rotor_rot[2, 0] * g0 + rotor_rot[2, 1] * g1 + rotor_rot[2, 2] * g2
+    if work is None:
+        work = np.empty(WORK)
+    _update_xyz(S, P, upd, hx, hy, hz, error, std, work)
     return True
 
 
@@ -450,9 +477,7 @@ def finalize(S, q, R, P, upd):
         norm = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2 + t3 * t3) + EPS
         q[0], q[1], q[2], q[3] = t0 / norm, t1 / norm, t2 / norm, t3 / norm
         # A = diag(I_6, Aa): A P A^T only touches the rows and columns of the attitude
-        Aa = np.zeros((STATE_DIM, STATE_DIM))
-        _attitude_block(Aa, v0 / 2, v1 / 2, v2 / 2)
-        _rotate_attitude_rows_cols(Aa, P)
+        _rotate_attitude_rows_cols(v0 / 2, v1 / 2, v2 / 2, P)
     w, a, b, c = q[0], q[1], q[2], q[3]
     R[0, 0] = w * w + a * a - b * b - c * c
     R[0, 1] = 2 * a * b - 2 * w * c
