@@ -20,7 +20,7 @@ from mapf_envs.sim.localization.loco import LocoConfig, init_state, loco_events
 from mapf_envs.sim.localization.measurements import DISTANCE, TDOA
 from mapf_envs.sim.localization.mocap import MocapConfig, mocap_events
 
-EXACT = dict(range_std=0.0, anchor_bias_std=0.0, nlos_prob=0.0, packet_loss=0.0)
+EXACT = dict(range_std=0.0, anchor_bias_std=0.0, anchor_pos_std=0.0, nlos_prob=0.0, packet_loss=0.0)
 ANCHORS = corner_anchors()
 
 
@@ -87,6 +87,7 @@ def test_nlos_delays_are_positive_and_heavy_tailed():
         mode="twr",
         range_std=0.0,
         anchor_bias_std=0.0,
+        anchor_pos_std=0.0,
         nlos_prob=0.5,
         packet_loss=0.0,
         twr_rate_hz=1000.0,

@@ -20,7 +20,9 @@ What the Loco deck hands the Kalman filter, per drone, from the true positions:
   8 anchors). A dead anchor costs its slot (the exchange times out).
 
 Errors of one range ``|p - a|``: Gaussian time-stamp noise ``range_std``; a constant
-per-anchor offset ``anchor_bias_std`` (antenna-delay calibration, drawn per world); with
+per-anchor offset ``anchor_bias_std`` (antenna-delay calibration, drawn per world); anchors
+that stand ``anchor_pos_std`` away from the positions the filter is given (drawn per
+world); with
 probability ``nlos_prob`` a multipath / non-line-of-sight *delay* (always positive,
 Lomax-distributed: scale ``nlos_scale``, shape ``nlos_shape``, so heavy-tailed); packets
 lost with ``packet_loss``; anchors listed in ``dead_anchors`` never transmit. A TDoA is the
@@ -62,6 +64,9 @@ class LocoConfig:
     """m, Gaussian noise of one range (a TDoA has sqrt(2) times it, 0.10 m)."""
     anchor_bias_std: float = 0.03
     """m, std of each anchor's constant range offset (drawn once per world)."""
+    anchor_pos_std: float = 0.03
+    """m, per-axis error of the anchor positions the filter is given (a survey with a tape
+    measure): the true anchors differ from them by this, drawn once per world."""
     nlos_prob: float = 0.03
     """probability that a range carries a multipath / NLOS delay."""
     nlos_scale: float = 0.15
@@ -84,7 +89,13 @@ class LocoConfig:
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"LocoConfig.mode must be one of {MODES}, got {self.mode!r}")
-        for name in ("range_std", "anchor_bias_std", "nlos_scale", "collision_ms"):
+        for name in (
+            "range_std",
+            "anchor_bias_std",
+            "anchor_pos_std",
+            "nlos_scale",
+            "collision_ms",
+        ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"LocoConfig.{name} must be finite and >= 0, got {v!r}")
@@ -111,6 +122,8 @@ class LocoState:
 
     bias: np.ndarray
     """(B, K) m, each anchor's range offset."""
+    true_anchors: np.ndarray
+    """(B, K, 3) m, where the anchors really are (the filter uses the configured ones)."""
     prev_anchor: np.ndarray
     """(M,) TDoA2: the last anchor each tag received (-1: none yet)."""
     next_tx: np.ndarray
@@ -140,6 +153,7 @@ def init_state(
     period = _tdoa3_period_ms(int(alive.sum()))
     return LocoState(
         bias=rng.normal(0.0, cfg.anchor_bias_std, (n_worlds, k)),
+        true_anchors=anchors[None] + rng.normal(0.0, cfg.anchor_pos_std, (n_worlds, k, 3)),
         prev_anchor=np.full(m, -1, np.int64),
         next_tx=rng.uniform(0.0, period, (n_worlds, k)),
         twr_next=np.zeros(m, np.int64),
@@ -152,11 +166,13 @@ def _tdoa3_period_ms(n_alive: int) -> float:
     return 1000.0 / freq
 
 
-def measured_ranges(cfg: LocoConfig, anchors, bias, pos, anchor_id, world, rng) -> np.ndarray:
+def measured_ranges(cfg: LocoConfig, true_anchors, bias, pos, anchor_id, world,
+                    rng) -> np.ndarray:  # fmt: skip
     """(E,) m: measured ranges from positions ``pos`` (E, 3) to anchors ``anchor_id`` (E,)
-    in worlds ``world`` (E,): true distance + Gaussian noise + anchor offset + NLOS delay."""
+    in worlds ``world`` (E,) (``true_anchors`` (B, K, 3) m, ``bias`` (B, K) m): true
+    distance + Gaussian noise + anchor offset + NLOS delay."""
     e = pos.shape[0]
-    d = np.linalg.norm(pos - anchors[anchor_id], axis=1)
+    d = np.linalg.norm(pos - true_anchors[world, anchor_id], axis=1)
     d += rng.normal(0.0, cfg.range_std, e) + bias[world, anchor_id]
     nlos = rng.random(e) < cfg.nlos_prob
     if np.any(nlos):
@@ -187,10 +203,10 @@ def loco_events(
 
 
 def _tdoa_values(cfg, anchors, state, pos_ev, a0, a1, world, rng, noise_factor=None):
-    r1 = measured_ranges(cfg, anchors, state.bias, pos_ev, a1, world, rng)
+    r1 = measured_ranges(cfg, state.true_anchors, state.bias, pos_ev, a1, world, rng)
     if noise_factor is not None:
         r1 += rng.normal(0.0, 1.0, r1.shape[0]) * cfg.range_std * (noise_factor - 1.0)
-    r0 = measured_ranges(cfg, anchors, state.bias, pos_ev, a0, world, rng)
+    r0 = measured_ranges(cfg, state.true_anchors, state.bias, pos_ev, a0, world, rng)
     return r1 - r0
 
 
@@ -300,5 +316,5 @@ def _twr(cfg, anchors, state, t0_ms, pos, n_per_world, rng) -> Events:
     a = anchor[mi, ei]
     t = np.clip((np.floor(times[ei]) - t0_ms).astype(np.int64), 0, n_ms - 1)
     world = mi // n_per_world
-    val = measured_ranges(cfg, anchors, state.bias, pos[t, mi], a, world, rng)
+    val = measured_ranges(cfg, state.true_anchors, state.bias, pos[t, mi], a, world, rng)
     return Events.build(t, mi, DISTANCE, a, 0, val, cfg.std_for_filter)
