@@ -151,12 +151,12 @@ def test_imu_window_means_hover_and_acceleration():
     cfg = ImuConfig(acc_noise_std=0, gyro_noise_std=0)
     z = np.zeros((1, 3))
     q = np.array([[0.0, 0.0, 0.0, 1.0]])
-    acc, gyro = window_means(cfg, z, z, q, z, 0.01, z, z, np.random.default_rng(0))
+    acc, gyro = window_means(cfg, z, z, q, z, 0.01, z, z, z, z)
     assert np.allclose(acc, [[0, 0, 9.81]]) and np.allclose(gyro, 0)
     # yawed 90 degrees, accelerating +x world at 1 m/s^2: body -y
     qy = np.array([[0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4)]])
     v1 = np.array([[0.01, 0.0, 0.0]])
-    acc, _ = window_means(cfg, z, v1, qy, z, 0.01, z, z, np.random.default_rng(0))
+    acc, _ = window_means(cfg, z, v1, qy, z, 0.01, z, z, z, z)
     assert np.allclose(acc, [[0.0, -1.0, 9.81]])
 
 
@@ -223,6 +223,22 @@ def test_slow_circle_tracked_with_a_consistent_imu():
         errs.append(np.linalg.norm(out.pos[:, 0] - pos, axis=1))
     e = np.concatenate(errs)[1000:]
     assert np.sqrt(np.mean(e**2)) < 0.12
+
+
+@pytest.mark.parametrize("system", ["loco-tdoa2", "loco-tdoa3", "loco-twr"])
+def test_loco_estimate_does_not_depend_on_how_time_is_cut(system):
+    pts = np.array([[1.0, 1.0, 1.0], [0.4, 1.2, 0.7]])
+    outs = []
+    for steps in (250, 5):
+        est = Estimator(system, 2)
+        est.reset(pts, rng=np.random.default_rng(9))
+        k = steps
+        quat = np.zeros((k, 2, 4))
+        quat[..., 3] = 1.0
+        z = np.zeros((k, 2, 3))
+        res = [est.advance(still(pts, k), z, quat, z, 0.002).pos for _ in range(500 // k)]
+        outs.append(np.concatenate(res))
+    assert np.allclose(outs[0], outs[1], rtol=0, atol=1e-12)
 
 
 def test_estimator_is_seeded_and_checks_its_input():

@@ -17,6 +17,7 @@ Usage (truth sampled at the physics rate, after each physics step)::
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,14 +34,17 @@ from .lighthouse import (
     lighthouse_events,
     true_poses,
 )
-from .loco import LocoConfig, init_state, loco_events
-from .measurements import DISTANCE, POSITION, SWEEP, TDOA, Events
+from .loco import LocoConfig, init_state, loco_schedule
+from .measurements import DISTANCE, DISTANCE_ERR, POSITION, SWEEP, TDOA, TDOA_ERR, Events
 from .mocap import MocapConfig, mocap_events
 
 SYSTEMS = ("loco-tdoa2", "loco-tdoa3", "loco-twr", "lighthouse", "mocap")
 """positioning systems the estimator runs (``localization=`` names)."""
 PREDICT_MS = 10
 """ms between predicts (``PREDICT_RATE`` 100 Hz)."""
+CHUNK_MS = 1000
+"""ms of Loco schedule and IMU noise drawn at a time (aligned to absolute time, so the
+random stream does not depend on how the caller cuts time into blocks)."""
 
 
 @njit(cache=True)
@@ -74,6 +78,10 @@ def run_ticks(
     out_pos,
     out_vel,
     n_acc,
+    pos_s,
+    r,
+    true_anchors,
+    n_per_world,
 ):
     """Run ``n_ms`` kalman task ticks for all M instances (the loop of ``kalmanTask``).
 
@@ -81,9 +89,12 @@ def run_ticks(
     ``acc``/``gyro`` (P, M, 3) its IMU means (m/s^2, rad/s); ``last_pred`` (M,) ms of the
     previous predict (updated). Events (``ev_*``, sorted by tick; see
     :mod:`.measurements`) use ``anchors`` (K, 3) m, base stations ``bs_pos`` (L, 3) m and
-    ``bs_rot`` (L, 3, 3), deck ``sensors`` (4, 3) m. Writes the estimate after each tick to
-    ``out_pos``/``out_vel`` (n_ms, M, 3) (world frame, m and m/s); ``n_acc`` (M,) counts
-    fused measurements (updated)."""
+    ``bs_rot`` (L, 3, 3), deck ``sensors`` (4, 3) m. Scheduled Loco events (kinds
+    ``TDOA_ERR``/``DISTANCE_ERR``) get their true part here, at their tick, from the truth
+    samples ``pos_s`` (K, M, 3) m (sample ``j // r`` holds tick ``j``) and the anchors'
+    true positions ``true_anchors`` (B, K, 3) m (instance ``m`` is in world
+    ``m // n_per_world``). Writes the estimate after each tick to ``out_pos``/``out_vel``
+    (n_ms, M, 3) (world frame, m and m/s); ``n_acc`` (M,) counts fused measurements."""
     m_count = S.shape[0]
     work = np.empty(kalman.WORK)
     e = 0
@@ -113,7 +124,35 @@ def run_ticks(
         while e < n_ev and ev_tick[e] == j:
             m = ev_m[e]
             k = ev_kind[e]
-            if k == TDOA:
+            if k == TDOA_ERR or k == DISTANCE_ERR:
+                w = m // n_per_world
+                smp = j // r
+                a0 = true_anchors[w, ev_i0[e]]
+                d0 = math.sqrt(
+                    (pos_s[smp, m, 0] - a0[0]) ** 2
+                    + (pos_s[smp, m, 1] - a0[1]) ** 2
+                    + (pos_s[smp, m, 2] - a0[2]) ** 2
+                )
+                if k == DISTANCE_ERR:
+                    kalman.update_distance(
+                        S[m], P[m], upd[m : m + 1], anchors[ev_i0[e]], d0 + ev_val[e, 0],
+                        ev_std[e], work,
+                    )  # fmt: skip
+                    n_acc[m] += 1
+                else:
+                    a1 = true_anchors[w, ev_i1[e]]
+                    d1 = math.sqrt(
+                        (pos_s[smp, m, 0] - a1[0]) ** 2
+                        + (pos_s[smp, m, 1] - a1[1]) ** 2
+                        + (pos_s[smp, m, 2] - a1[2]) ** 2
+                    )
+                    ok = kalman.update_tdoa(
+                        S[m], P[m], upd[m : m + 1], of[m], anchors[ev_i0[e]],
+                        anchors[ev_i1[e]], d1 - d0 + ev_val[e, 0], ev_std[e], now, work,
+                    )  # fmt: skip
+                    if ok:
+                        n_acc[m] += 1
+            elif k == TDOA:
                 ok = kalman.update_tdoa(
                     S[m],
                     P[m],
@@ -227,6 +266,7 @@ class Estimator:
             kalman.PROC_NOISE_DEFAULTS if proc_noise is None else proc_noise, float
         )
         self.tail = max(PREDICT_MS, self.mocap.latency_ms)
+        self._no_anchors = np.zeros((1, 1, 3))
         self.t_ms = 0
         self._ready = False
 
@@ -288,7 +328,32 @@ class Estimator:
         self._omega = np.zeros((L, m, 3))
         self.t_ms = 0
         self._gyro_last = np.zeros((m, 3))
+        self._drawn_to = 0  # ms: schedule and IMU noise drawn for ticks <= this
+        self._sched = Events.empty()
+        self._imu_n = np.zeros((0, 2, m, 3))
+        self._imu_row0 = 1  # predict number (tick / PREDICT_MS) of _imu_n[0]
         self._ready = True
+
+    def _draw_ahead(self, t_last: int) -> None:
+        """Draw the Loco schedule and the IMU noise in CHUNK_MS pieces up to tick t_last
+        (and forget what lies in the past)."""
+        if self._drawn_to >= t_last:
+            return
+        keep = self._sched.tick > self.t_ms
+        parts = [Events(*(getattr(self._sched, f)[keep] for f in Events.__dataclass_fields__))]
+        drop = max(0, self.t_ms // PREDICT_MS + 1 - self._imu_row0)
+        imu = [self._imu_n[drop:]]
+        self._imu_row0 += drop
+        while self._drawn_to < t_last:
+            t0 = self._drawn_to + 1
+            if self.loco is not None:
+                ev = loco_schedule(self.loco, self.loco_state, t0, CHUNK_MS, self.m,
+                                   self.n_drones, self.rng)  # fmt: skip
+                parts.append(Events(ev.tick + t0, ev.m, ev.kind, ev.i0, ev.i1, ev.val, ev.std))
+            imu.append(self.rng.standard_normal((CHUNK_MS // PREDICT_MS, 2, self.m, 3)))
+            self._drawn_to += CHUNK_MS
+        self._sched = Events.concat(parts) if len(parts) > 1 else parts[0]
+        self._imu_n = np.concatenate(imu) if len(imu) > 1 else imu[0]
 
     def advance(self, pos, vel, quat, omega, dt: float) -> EstimateBlock:
         """Run the filters over K physics steps of ``dt`` s (a whole number of ms).
@@ -315,11 +380,14 @@ class Estimator:
         rows_all = np.arange(L + n_ms)
         src = np.where(rows_all < L, rows_all, L + (rows_all - L) // r)
         t_start = self.t_ms + 1
+        t_last = self.t_ms + n_ms
+        self._draw_ahead(t_last)
         # predicts at absolute multiples of PREDICT_MS within (t_ms, t_ms + n_ms]
         first = -(-t_start // PREDICT_MS) * PREDICT_MS
         tp = np.arange(first, self.t_ms + n_ms + 1, PREDICT_MS)
         rows = tp - t_start + L
         if tp.size:
+            noise = self._imu_n[tp // PREDICT_MS - self._imu_row0]  # (P, 2, M, 3)
             win = src[rows[:, None] + np.arange(-PREDICT_MS + 1, 1)[None, :]]  # (P, 10)
             om = both[3][win].mean(axis=1)
             acc, gyro = window_means(
@@ -331,13 +399,20 @@ class Estimator:
                 PREDICT_MS / 1000.0,
                 self.acc_bias,
                 self.gyro_bias,
-                self.rng,
+                noise[:, 0],
+                noise[:, 1],
             )
             self._gyro_last = gyro[-1]
         else:
             acc = gyro = np.zeros((0, m, 3))
-        ext = [both[0][src], None, both[2][src] if self.system == "lighthouse" else None, None]
-        ev = self._events(t_start, ext, L, n_ms)
+        if self.loco is not None:
+            lo = np.searchsorted(self._sched.tick, t_start, "left")
+            hi = np.searchsorted(self._sched.tick, t_last, "right")
+            sl = [getattr(self._sched, f)[lo:hi] for f in Events.__dataclass_fields__]
+            ev = Events(sl[0] - t_start, *sl[1:])
+        else:
+            ext = [both[0][src], None, both[2][src], None]
+            ev = self._events(t_start, ext, L, n_ms)
         out_pos = np.zeros((n_ms, m, 3))
         out_vel = np.zeros((n_ms, m, 3))
         run_ticks(
@@ -370,6 +445,10 @@ class Estimator:
             out_pos,
             out_vel,
             self.n_fused,
+            arrs[0],
+            r,
+            self.loco_state.true_anchors if self.loco is not None else self._no_anchors,
+            self.n_drones,
         )
         tail_src = src[-L:]
         self._pos, self._vel, self._quat, self._omega = (b[tail_src] for b in both)
@@ -385,10 +464,6 @@ class Estimator:
 
     def _events(self, t_start: int, ext, L: int, n_ms: int) -> Events:
         pos = ext[0][L:]
-        if self.system.startswith("loco-"):
-            return loco_events(
-                self.loco, self.anchors, self.loco_state, t_start, pos, self.n_drones, self.rng
-            )
         if self.system == "lighthouse":
             return lighthouse_events(
                 self.lighthouse,

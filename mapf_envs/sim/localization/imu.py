@@ -80,20 +80,22 @@ def window_means(
     window_s,
     acc_bias,
     gyro_bias,
-    rng: np.random.Generator,
+    acc_normals,
+    gyro_normals,
 ):
     """Mean IMU readings of a predict window of ``window_s`` s, for M drones.
 
     ``vel_start``/``vel_end`` (..., M, 3) m/s world velocity at the window's ends,
     ``quat_mid`` (..., M, 4) (x, y, z, w) attitude at mid-window, ``omega_mean`` (..., M, 3)
     rad/s mean body rate (leading axes: several windows at once); ``acc_bias``/``gyro_bias``
-    (M, 3). Returns ``(acc (..., M, 3) m/s^2 body specific force, gyro (..., M, 3) rad/s)``."""
-    shape = vel_end.shape
+    (M, 3); ``acc_normals``/``gyro_normals`` standard normals of the output's shape (drawn by
+    the caller, who owns the random stream). Returns ``(acc (..., M, 3) m/s^2 body
+    specific force, gyro (..., M, 3) rad/s)``."""
     a_world = (vel_end - vel_start) / window_s
     a_world[..., 2] += GRAVITY
     rot = rotation_xyzw(quat_mid)
     acc = np.einsum("...ji,...j->...i", rot, a_world)
     n = max(1, int(round(window_s * cfg.sample_hz)))
-    acc += acc_bias + rng.normal(0.0, cfg.acc_noise_std / math.sqrt(n), shape)
-    gyro = omega_mean + gyro_bias + rng.normal(0.0, cfg.gyro_noise_std / math.sqrt(n), shape)
+    acc += acc_bias + acc_normals * (cfg.acc_noise_std / math.sqrt(n))
+    gyro = omega_mean + gyro_bias + gyro_normals * (cfg.gyro_noise_std / math.sqrt(n))
     return acc, gyro

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .measurements import DISTANCE, TDOA, Events
+from .measurements import DISTANCE, DISTANCE_ERR, TDOA, TDOA_ERR, Events
 
 MODES = ("tdoa2", "tdoa3", "twr")
 """the Loco modes."""
@@ -166,53 +166,75 @@ def _tdoa3_period_ms(n_alive: int) -> float:
     return 1000.0 / freq
 
 
-def measured_ranges(cfg: LocoConfig, true_anchors, bias, pos, anchor_id, world,
-                    rng) -> np.ndarray:  # fmt: skip
-    """(E,) m: measured ranges from positions ``pos`` (E, 3) to anchors ``anchor_id`` (E,)
-    in worlds ``world`` (E,) (``true_anchors`` (B, K, 3) m, ``bias`` (B, K) m): true
-    distance + Gaussian noise + anchor offset + NLOS delay."""
-    e = pos.shape[0]
-    d = np.linalg.norm(pos - true_anchors[world, anchor_id], axis=1)
-    d += rng.normal(0.0, cfg.range_std, e) + bias[world, anchor_id]
+def range_errors(cfg: LocoConfig, bias, anchor_id, world, rng) -> np.ndarray:
+    """(E,) m: the error of a range to anchors ``anchor_id`` (E,) in worlds ``world`` (E,)
+    (``bias`` (B, K) m): Gaussian noise + the anchor's offset + an NLOS delay (>= 0)."""
+    e = anchor_id.shape[0]
+    err = rng.normal(0.0, cfg.range_std, e) + bias[world, anchor_id]
     nlos = rng.random(e) < cfg.nlos_prob
     if np.any(nlos):
         u = rng.random(int(nlos.sum()))
-        d[nlos] += cfg.nlos_scale * ((1.0 - u) ** (-1.0 / cfg.nlos_shape) - 1.0)
-    return d
+        err[nlos] += cfg.nlos_scale * ((1.0 - u) ** (-1.0 / cfg.nlos_shape) - 1.0)
+    return err
 
 
-def loco_events(
-    cfg: LocoConfig,
-    anchors: np.ndarray,
-    state: LocoState,
-    t0_ms: int,
-    pos: np.ndarray,
-    n_per_world: int,
-    rng: np.random.Generator,
-) -> Events:
-    """The Loco measurements of the block ``[t0_ms, t0_ms + T)`` ms.
+def loco_schedule(cfg: LocoConfig, state: LocoState, t0_ms: int, n_ms: int, n_instances: int,
+                  n_per_world: int, rng: np.random.Generator) -> Events:  # fmt: skip
+    """The Loco measurements of the ticks ``[t0_ms, t0_ms + n_ms)`` *without their true
+    part*: which tag hears what when, and the error of each value.
+
+    Kinds :data:`.measurements.TDOA_ERR` / :data:`.measurements.DISTANCE_ERR`, ``val[:, 0]``
+    the additive error (m); the estimator adds the true ``|p - a1| - |p - a0|`` (or
+    ``|p - a0|``) from ``state.true_anchors`` at the tick. Nothing here depends on the
+    trajectory, so a whole horizon can be drawn ahead of the physics. Ticks are relative
+    to ``t0_ms``; ``n_instances`` = worlds x ``n_per_world``. Updates ``state``."""
+    if cfg.mode == "tdoa2":
+        return _tdoa2(cfg, state, t0_ms, n_ms, n_instances, n_per_world, rng)
+    if cfg.mode == "tdoa3":
+        return _tdoa3(cfg, state, t0_ms, n_ms, n_per_world, rng)
+    return _twr(cfg, state, t0_ms, n_ms, n_per_world, rng)
+
+
+def true_values(events: Events, true_anchors: np.ndarray, pos_at: np.ndarray,
+                n_per_world: int) -> np.ndarray:  # fmt: skip
+    """(E,) m: the error-free value of each scheduled Loco measurement, from the true
+    positions ``pos_at`` (E, 3) m of its instance at its tick."""
+    world = events.m // n_per_world
+    d0 = np.linalg.norm(pos_at - true_anchors[world, events.i0], axis=1)
+    if events.kind.size and events.kind[0] == DISTANCE_ERR:
+        return d0
+    d1 = np.linalg.norm(pos_at - true_anchors[world, events.i1], axis=1)
+    return d1 - d0
+
+
+def loco_events(cfg: LocoConfig, anchors: np.ndarray, state: LocoState, t0_ms: int,
+                pos: np.ndarray, n_per_world: int, rng: np.random.Generator) -> Events:  # fmt: skip
+    """The measured Loco values of the block ``[t0_ms, t0_ms + T)`` ms (schedule + truth).
 
     ``pos`` (T, M, 3) m: the true position of each filter instance at each 1 ms tick
-    (M = worlds x ``n_per_world``). Updates ``state``. Returns :class:`Events` with ticks
-    relative to ``t0_ms``."""
-    if cfg.mode == "tdoa2":
-        return _tdoa2(cfg, anchors, state, t0_ms, pos, n_per_world, rng)
-    if cfg.mode == "tdoa3":
-        return _tdoa3(cfg, anchors, state, t0_ms, pos, n_per_world, rng)
-    return _twr(cfg, anchors, state, t0_ms, pos, n_per_world, rng)
+    (M = worlds x ``n_per_world``). Updates ``state``. Returns :class:`Events` of kind
+    TDOA / DISTANCE with ticks relative to ``t0_ms`` (``anchors``: the configured (K, 3),
+    for the caller's reference; the truth uses ``state.true_anchors``)."""
+    del anchors
+    ev = loco_schedule(cfg, state, t0_ms, pos.shape[0], pos.shape[1], n_per_world, rng)
+    if ev.tick.size == 0:
+        return ev
+    val = ev.val.copy()
+    val[:, 0] += true_values(ev, state.true_anchors, pos[ev.tick, ev.m], n_per_world)
+    kind = np.where(ev.kind == DISTANCE_ERR, DISTANCE, TDOA)
+    return Events(ev.tick, ev.m, kind, ev.i0, ev.i1, val, ev.std)
 
 
-def _tdoa_values(cfg, anchors, state, pos_ev, a0, a1, world, rng, noise_factor=None):
-    r1 = measured_ranges(cfg, state.true_anchors, state.bias, pos_ev, a1, world, rng)
+def _tdoa_errors(cfg, state, a0, a1, world, rng, noise_factor=None):
+    e1 = range_errors(cfg, state.bias, a1, world, rng)
     if noise_factor is not None:
-        r1 += rng.normal(0.0, 1.0, r1.shape[0]) * cfg.range_std * (noise_factor - 1.0)
-    r0 = measured_ranges(cfg, state.true_anchors, state.bias, pos_ev, a0, world, rng)
-    return r1 - r0
+        e1 += rng.normal(0.0, 1.0, e1.shape[0]) * cfg.range_std * (noise_factor - 1.0)
+    e0 = range_errors(cfg, state.bias, a0, world, rng)
+    return e1 - e0
 
 
-def _tdoa2(cfg, anchors, state, t0_ms, pos, n_per_world, rng) -> Events:
-    n_ms, m_count = pos.shape[0], pos.shape[1]
-    k = anchors.shape[0]
+def _tdoa2(cfg, state, t0_ms, n_ms, m_count, n_per_world, rng) -> Events:
+    k = state.bias.shape[1]
     first = math.ceil(t0_ms / TDOA2_SLOT_MS)
     last = math.ceil((t0_ms + n_ms) / TDOA2_SLOT_MS)
     slots = np.arange(first, last)
@@ -238,14 +260,11 @@ def _tdoa2(cfg, anchors, state, t0_ms, pos, n_per_world, rng) -> Events:
     state.prev_anchor[mi[ends]] = cur[ends]
     ok = (prev >= 0) & (prev != cur)
     mi, si, cur, prev = mi[ok], si[ok], cur[ok], prev[ok]
-    t = tick[si]
-    world = mi // n_per_world
-    val = _tdoa_values(cfg, anchors, state, pos[t, mi], prev, cur, world, rng)
-    return Events.build(t, mi, TDOA, prev, cur, val, cfg.std_for_filter)
+    err = _tdoa_errors(cfg, state, prev, cur, mi // n_per_world, rng)
+    return Events.build(tick[si], mi, TDOA_ERR, prev, cur, err, cfg.std_for_filter)
 
 
-def _tdoa3(cfg, anchors, state, t0_ms, pos, n_per_world, rng) -> Events:
-    n_ms = pos.shape[0]
+def _tdoa3(cfg, state, t0_ms, n_ms, n_per_world, rng) -> Events:
     n_worlds, k = state.next_tx.shape
     alive_ids = np.flatnonzero(state.alive)
     if alive_ids.size < 2:
@@ -289,17 +308,14 @@ def _tdoa3(cfg, anchors, state, t0_ms, pos, n_per_world, rng) -> Events:
     keep &= rng.random(pk.size) >= cfg.packet_loss  # the tag heard the other anchor too
     mi, pk, cur, other = mi[keep], pk[keep], cur[keep], other[keep]
     degraded = close[pk] & (outcome[keep] == 1)
-    t = (np.floor(tt[pk]) - t0_ms).astype(np.int64)
-    t = np.clip(t, 0, n_ms - 1)
-    world = mi // n
+    t = np.clip((np.floor(tt[pk]) - t0_ms).astype(np.int64), 0, n_ms - 1)
     factor = np.where(degraded, cfg.collision_noise_factor, 1.0)
-    val = _tdoa_values(cfg, anchors, state, pos[t, mi], other, cur, world, rng, factor)
-    return Events.build(t, mi, TDOA, other, cur, val, cfg.std_for_filter)
+    err = _tdoa_errors(cfg, state, other, cur, mi // n, rng, factor)
+    return Events.build(t, mi, TDOA_ERR, other, cur, err, cfg.std_for_filter)
 
 
-def _twr(cfg, anchors, state, t0_ms, pos, n_per_world, rng) -> Events:
-    n_ms = pos.shape[0]
-    k = anchors.shape[0]
+def _twr(cfg, state, t0_ms, n_ms, n_per_world, rng) -> Events:
+    k = state.bias.shape[1]
     period = 1000.0 / cfg.twr_rate_hz
     if state.twr_time < t0_ms:
         state.twr_time = float(t0_ms)
@@ -315,6 +331,5 @@ def _twr(cfg, anchors, state, t0_ms, pos, n_per_world, rng) -> Events:
     mi, ei = np.nonzero(ok)
     a = anchor[mi, ei]
     t = np.clip((np.floor(times[ei]) - t0_ms).astype(np.int64), 0, n_ms - 1)
-    world = mi // n_per_world
-    val = measured_ranges(cfg, state.true_anchors, state.bias, pos[t, mi], a, world, rng)
-    return Events.build(t, mi, DISTANCE, a, 0, val, cfg.std_for_filter)
+    err = range_errors(cfg, state.bias, a, mi // n_per_world, rng)
+    return Events.build(t, mi, DISTANCE_ERR, a, 0, err, cfg.std_for_filter)

@@ -20,6 +20,11 @@ POSITION = 2
 SWEEP = 3
 """kind: ``val[0]`` = sweep angle (rad), ``val[1]`` = plane tilt (rad); base station ``i0``,
 deck sensor ``i1``."""
+TDOA_ERR = 4
+"""kind: a scheduled TDoA whose true part the estimator computes at the tick from the
+instance's true position and the true anchors; ``val[0]`` = its error (m)."""
+DISTANCE_ERR = 5
+"""kind: a scheduled TWR range, ``val[0]`` = its error (m) (true part as for TDOA_ERR)."""
 
 
 @dataclass(frozen=True)
