@@ -9,7 +9,7 @@ import pytest
 
 from mapf_envs.sim.localization import Estimator, kalman
 from mapf_envs.sim.localization.anchors import corner_anchors, floor_anchors
-from mapf_envs.sim.localization.imu import ImuConfig, window_means
+from mapf_envs.sim.localization.imu import ImuConfig, imu_windows, window_means
 from mapf_envs.sim.localization.lighthouse import (
     SENSOR_POSITIONS,
     LighthouseConfig,
@@ -158,6 +158,34 @@ def test_imu_window_means_hover_and_acceleration():
     v1 = np.array([[0.01, 0.0, 0.0]])
     acc, _ = window_means(cfg, z, v1, qy, z, 0.01, z, z, z, z)
     assert np.allclose(acc, [[0.0, -1.0, 9.81]])
+
+
+def test_compiled_imu_windows_match_the_reference():
+    rng = np.random.default_rng(3)
+    m, k, r, n_tail = 3, 12, 2, 10
+    vel_t, vel = rng.normal(size=(n_tail, m, 3)), rng.normal(size=(k, m, 3))
+    q_t, q = rng.normal(size=(n_tail, m, 4)), rng.normal(size=(k, m, 4))
+    q_t /= np.linalg.norm(q_t, axis=-1, keepdims=True)
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    om_t, om = rng.normal(size=(n_tail, m, 3)), rng.normal(size=(k, m, 3))
+    rows = np.array([13, 23, 33])
+    normals = rng.normal(size=(3, 2, m, 3))
+    ab, gb = rng.normal(size=(m, 3)), rng.normal(size=(m, 3))
+    acc, gyro = np.empty((3, m, 3)), np.empty((3, m, 3))
+    cfg = ImuConfig()
+    sa, sg = cfg.acc_noise_std / math.sqrt(10), cfg.gyro_noise_std / math.sqrt(10)
+    imu_windows(vel_t, q_t, om_t, vel, q, om, r, rows, 10, ab, gb, normals, sa, sg, acc, gyro)
+
+    def row(tail, smp, i):
+        return tail[i] if i < n_tail else smp[(i - n_tail) // r]
+
+    for p_, rw in enumerate(rows):
+        om_mean = np.mean([row(om_t, om, rw - 9 + j) for j in range(10)], axis=0)
+        a_ref, g_ref = window_means(cfg, row(vel_t, vel, rw - 10), row(vel_t, vel, rw),
+                                    row(q_t, q, rw - 5), om_mean, 0.01, ab, gb,
+                                    normals[p_, 0], normals[p_, 1])  # fmt: skip
+        assert np.allclose(acc[p_], a_ref, atol=1e-12)
+        assert np.allclose(gyro[p_], g_ref, atol=1e-12)
 
 
 def hover_rms(system, seconds=5.0, settle=2.0, seed=0, **kw):

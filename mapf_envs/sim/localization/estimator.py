@@ -26,7 +26,7 @@ from planners.jitcache import njit
 
 from . import kalman
 from .anchors import check_anchors, corner_anchors
-from .imu import ImuConfig, draw_biases, window_means
+from .imu import ImuConfig, draw_biases, imu_windows, roll_tail
 from .lighthouse import (
     SENSOR_POSITIONS,
     LighthouseConfig,
@@ -368,50 +368,43 @@ class Estimator:
         if r < 1 or abs(r - dt * 1000.0) > 1e-9:
             raise ValueError(f"Estimator.advance: dt must be a whole number of ms, got {dt!r}")
         m = self.m
-        arrs = [np.asarray(a, float) for a in (pos, vel, quat, omega)]
+        arrs = [np.ascontiguousarray(a, float) for a in (pos, vel, quat, omega)]
         for a, w, name in zip(arrs, (3, 3, 4, 3), ("pos", "vel", "quat", "omega")):
             if a.ndim != 3 or a.shape[1:] != (m, w):
                 raise ValueError(f"Estimator.advance: {name} must be (K, {m}, {w}), got {a.shape}")
         k = arrs[0].shape[0]
         n_ms = k * r
         L = self.tail
-        # truth per 1 ms tick, rows 0..L-1 the previous block's last L ms: row -> sample
-        both = [np.concatenate([t, a]) for t, a in zip(self._tails(), arrs)]
-        rows_all = np.arange(L + n_ms)
-        src = np.where(rows_all < L, rows_all, L + (rows_all - L) // r)
         t_start = self.t_ms + 1
         t_last = self.t_ms + n_ms
         self._draw_ahead(t_last)
-        # predicts at absolute multiples of PREDICT_MS within (t_ms, t_ms + n_ms]
+        # predicts at absolute multiples of PREDICT_MS within (t_ms, t_ms + n_ms]; truth
+        # rows: 0..L-1 the previous block's last L ms, then each sample held r ms
         first = -(-t_start // PREDICT_MS) * PREDICT_MS
-        tp = np.arange(first, self.t_ms + n_ms + 1, PREDICT_MS)
+        tp = np.arange(first, t_last + 1, PREDICT_MS)
         rows = tp - t_start + L
+        acc = np.empty((tp.size, m, 3))
+        gyro = np.empty((tp.size, m, 3))
         if tp.size:
-            noise = self._imu_n[tp // PREDICT_MS - self._imu_row0]  # (P, 2, M, 3)
-            win = src[rows[:, None] + np.arange(-PREDICT_MS + 1, 1)[None, :]]  # (P, 10)
-            om = both[3][win].mean(axis=1)
-            acc, gyro = window_means(
-                self.imu,
-                both[1][src[rows - PREDICT_MS]],
-                both[1][src[rows]],
-                both[2][src[rows - PREDICT_MS // 2]],
-                om,
-                PREDICT_MS / 1000.0,
-                self.acc_bias,
-                self.gyro_bias,
-                noise[:, 0],
-                noise[:, 1],
-            )
+            n_avg = max(1, int(round(PREDICT_MS / 1000.0 * self.imu.sample_hz)))
+            imu_windows(
+                self._vel, self._quat, self._omega, arrs[1], arrs[2], arrs[3], r, rows,
+                PREDICT_MS, self.acc_bias, self.gyro_bias,
+                self._imu_n[tp // PREDICT_MS - self._imu_row0],
+                self.imu.acc_noise_std / math.sqrt(n_avg),
+                self.imu.gyro_noise_std / math.sqrt(n_avg), acc, gyro,
+            )  # fmt: skip
             self._gyro_last = gyro[-1]
-        else:
-            acc = gyro = np.zeros((0, m, 3))
         if self.loco is not None:
             lo = np.searchsorted(self._sched.tick, t_start, "left")
             hi = np.searchsorted(self._sched.tick, t_last, "right")
             sl = [getattr(self._sched, f)[lo:hi] for f in Events.__dataclass_fields__]
             ev = Events(sl[0] - t_start, *sl[1:])
         else:
-            ext = [both[0][src], None, both[2][src], None]
+            rows_all = np.arange(L + n_ms)
+            src = np.where(rows_all < L, rows_all, L + (rows_all - L) // r)
+            ext = [np.concatenate([self._pos, arrs[0]])[src], None,
+                   np.concatenate([self._quat, arrs[2]])[src], None]  # fmt: skip
             ev = self._events(t_start, ext, L, n_ms)
         out_pos = np.zeros((n_ms, m, 3))
         out_vel = np.zeros((n_ms, m, 3))
@@ -450,8 +443,9 @@ class Estimator:
             self.loco_state.true_anchors if self.loco is not None else self._no_anchors,
             self.n_drones,
         )
-        tail_src = src[-L:]
-        self._pos, self._vel, self._quat, self._omega = (b[tail_src] for b in both)
+        self._pos, self._vel, self._quat, self._omega = (
+            roll_tail(t, a, r, n_ms) for t, a in zip(self._tails(), arrs)
+        )
         self.t_ms += n_ms
         qq = self.q  # (w, x, y, z) -> (x, y, z, w)
         quat_out = np.stack([qq[:, 1], qq[:, 2], qq[:, 3], qq[:, 0]], axis=1)

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planners.jitcache import njit
+
 GRAVITY = 9.81
 """m/s^2."""
 
@@ -99,3 +101,77 @@ def window_means(
     acc += acc_bias + acc_normals * (cfg.acc_noise_std / math.sqrt(n))
     gyro = omega_mean + gyro_bias + gyro_normals * (cfg.gyro_noise_std / math.sqrt(n))
     return acc, gyro
+
+
+@njit(cache=True)
+def roll_tail(tail, samples, r, n_ms):
+    """The last ``L`` 1 ms rows of (``tail`` (L, M, .) then ``samples`` (K, M, .) each held
+    ``r`` ms, ``n_ms`` = K r rows): the next block's tail."""
+    n_tail = tail.shape[0]
+    out = np.empty_like(tail)
+    for i in range(n_tail):
+        out[i] = _row(tail, samples, n_ms + i, n_tail, r)
+    return out
+
+
+@njit(cache=True)
+def _row(tail, samples, row, n_tail, r):
+    """The truth of 1 ms row ``row`` (rows < n_tail: the previous block's tail, then each
+    physics sample held for r rows)."""
+    if row < n_tail:
+        return tail[row]
+    return samples[(row - n_tail) // r]
+
+
+@njit(cache=True)
+def imu_windows(
+    vel_tail,
+    quat_tail,
+    omega_tail,
+    vel,
+    quat,
+    omega,
+    r,
+    rows,
+    window_ms,
+    acc_bias,
+    gyro_bias,
+    normals,
+    acc_scale,
+    gyro_scale,
+    acc_out,
+    gyro_out,
+):
+    """Compiled :func:`window_means` for the predicts ending at 1 ms rows ``rows`` (P,):
+    truth rows are the tails (L, M, .) of the previous block then the physics samples
+    (K, M, .) each held ``r`` ms. ``normals`` (P, 2, M, 3) standard normals (accelerometer,
+    gyro), scaled by ``acc_scale``/``gyro_scale`` (the per-mean std). Writes ``acc_out`` and
+    ``gyro_out`` (P, M, 3): m/s^2 body specific force, rad/s."""
+    n_tail = vel_tail.shape[0]
+    m_count = vel.shape[1]
+    w = window_ms / 1000.0
+    for p in range(rows.shape[0]):
+        row = rows[p]
+        v1 = _row(vel_tail, vel, row, n_tail, r)
+        v0 = _row(vel_tail, vel, row - window_ms, n_tail, r)
+        qm = _row(quat_tail, quat, row - window_ms // 2, n_tail, r)
+        for m in range(m_count):
+            ax = (v1[m, 0] - v0[m, 0]) / w
+            ay = (v1[m, 1] - v0[m, 1]) / w
+            az = (v1[m, 2] - v0[m, 2]) / w + GRAVITY
+            x, y, z, qw = qm[m, 0], qm[m, 1], qm[m, 2], qm[m, 3]
+            # body = R^T world
+            r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - z * qw), 2 * (x * z + y * qw)
+            r10, r11, r12 = 2 * (x * y + z * qw), 1 - 2 * (x * x + z * z), 2 * (y * z - x * qw)
+            r20, r21, r22 = 2 * (x * z - y * qw), 2 * (y * z + x * qw), 1 - 2 * (x * x + y * y)
+            acc_out[p, m, 0] = r00 * ax + r10 * ay + r20 * az
+            acc_out[p, m, 1] = r01 * ax + r11 * ay + r21 * az
+            acc_out[p, m, 2] = r02 * ax + r12 * ay + r22 * az
+            for i in range(3):
+                s = 0.0
+                for k in range(window_ms):
+                    s += _row(omega_tail, omega, row - window_ms + 1 + k, n_tail, r)[m, i]
+                acc_out[p, m, i] += acc_bias[m, i] + normals[p, 0, m, i] * acc_scale
+                gyro_out[p, m, i] = (
+                    s / window_ms + gyro_bias[m, i] + normals[p, 1, m, i] * gyro_scale
+                )
