@@ -11,12 +11,14 @@ excluded, every configuration is warmed up first):
 * ``ekf <system> @ <block>``: :class:`mapf_envs.sim.localization.Estimator` alone (IMU
   predict at 100 Hz, the system's updates at their rates, 1 kHz task loop) for drones
   flying slow circles, advanced in blocks of 10 ms / 100 ms / 500 ms of physics steps;
-* ``fleet + loco-tdoa2 EKF (predicted)``: the serial composition of the two,
-  ``1 / (1 / fleet + 1 / ekf@100ms)``, against the target of >= 50x real time. (The Fleet
-  does not call the estimator yet; the figure is what it will cost once it does, per 0.1 s
-  step.)
+* ``fleet + loco-tdoa2 EKF @ 100 / 10 ms (predicted)``: the serial composition of the
+  two, ``1 / (1 / fleet + 1 / ekf@block)``, against the target of >= 50x real time. (The
+  Fleet does not call the estimator yet; this is what it will cost once it does, the
+  fleet's own figure being that of 0.1 s steps.)
 
-Real-time factor = simulated seconds / wall-clock seconds, on one core.
+Real-time factor = simulated seconds / seconds of this process's CPU time
+(``time.process_time``: one core, and robust to other processes sharing the machine);
+``--wall`` uses wall-clock time instead.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from mapf_envs.sim.localization import SYSTEMS, Estimator
 N_DRONES = 10
 RATE_HZ = 500
 DT = 1.0 / RATE_HZ
+clock = time.process_time
 
 
 def circle_truth(n: int, k: int, t0: float, rng_seed: int = 0):
@@ -57,10 +60,10 @@ def ekf_rtf(system: str, block_s: float, seconds: float) -> float:
     est.reset(truth[0][0], rng=np.random.default_rng(1))
     est.advance(*truth, DT)  # warm up
     n_blocks = max(1, int(round(seconds / block_s)))
-    t0 = time.perf_counter()
+    t0 = clock()
     for _ in range(n_blocks):
         est.advance(*truth, DT)
-    return n_blocks * block_s / (time.perf_counter() - t0)
+    return n_blocks * block_s / (clock() - t0)
 
 
 def fleet_rtf(seconds: float) -> float:
@@ -70,10 +73,10 @@ def fleet_rtf(seconds: float) -> float:
     fleet.step(0.02)
     start = fleet.truth().pos
     fleet.send({i: GoTo(*(start[i] + [0.2, 0.1, 0.1]), 0.0, duration=1.0) for i in range(10)})
-    t0 = time.perf_counter()
+    t0 = clock()
     for _ in range(max(1, int(round(seconds / 0.1)))):
         fleet.step(0.1)
-    elapsed = time.perf_counter() - t0
+    elapsed = clock() - t0
     fleet.close()
     return seconds / elapsed
 
@@ -83,10 +86,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short runs")
     ap.add_argument("--repeat", type=int, default=None, help="runs per figure (default 3, 2)")
+    ap.add_argument("--wall", action="store_true", help="wall-clock instead of CPU time")
     args = ap.parse_args()
+    global clock
+    clock = time.perf_counter if args.wall else time.process_time
     repeat = args.repeat or (2 if args.quick else 3)
     seconds = 2.0 if args.quick else 5.0
-    print(f"{N_DRONES} drones, physics at {RATE_HZ} Hz, best of {repeat} (real-time factor)")
+    kind = "wall-clock" if args.wall else "CPU time"
+    print(f"{N_DRONES} drones, physics at {RATE_HZ} Hz, best of {repeat} (real-time factor, "
+          f"{kind})")  # fmt: skip
     fleet = max(fleet_rtf(seconds) for _ in range(repeat))
     print(f"  fleet (statistical)            {fleet:8.0f}x")
     ekf = {}
@@ -94,10 +102,11 @@ def main() -> None:
         for block in (0.01, 0.1, 0.5):
             ekf[system, block] = max(ekf_rtf(system, block, seconds) for _ in range(repeat))
             print(f"  ekf {system:<11} @ {block * 1000:4.0f} ms   {ekf[system, block]:8.0f}x")
-    combined = 1.0 / (1.0 / fleet + 1.0 / ekf["loco-tdoa2", 0.1])
-    verdict = "ok" if combined >= 50 else "BELOW TARGET"
-    print(f"  fleet + loco-tdoa2 EKF (predicted, 0.1 s steps) {combined:6.0f}x "
-          f"(target >= 50x: {verdict})")  # fmt: skip
+    for block in (0.1, 0.01):
+        combined = 1.0 / (1.0 / fleet + 1.0 / ekf["loco-tdoa2", block])
+        verdict = "ok" if combined >= 50 else "BELOW TARGET"
+        print(f"  fleet + loco-tdoa2 EKF @ {block * 1000:3.0f} ms (predicted) {combined:6.0f}x "
+              f"(target >= 50x: {verdict})")  # fmt: skip
 
 
 if __name__ == "__main__":

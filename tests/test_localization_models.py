@@ -269,6 +269,20 @@ def test_loco_estimate_does_not_depend_on_how_time_is_cut(system):
     assert np.allclose(outs[0], outs[1], rtol=0, atol=1e-12)
 
 
+def test_localization_names():
+    from mapf_envs.sim.localization import LOCALIZATIONS, estimator_for
+
+    assert estimator_for("perfect", 2) is None and estimator_for("lps", 2) is None
+    est = estimator_for("loco-tdoa3", 2, n_worlds=3)
+    assert est.m == 6 and est.loco.mode == "tdoa3"
+    assert set(LOCALIZATIONS) >= {"loco-tdoa2", "loco-twr", "lighthouse", "mocap", "perfect"}
+    with pytest.raises(ValueError, match="localization must be"):
+        estimator_for("uwb", 1)
+    est.reset(np.ones((6, 3)))
+    now = est.estimate()
+    assert np.array_equal(now.pos[0], np.ones((6, 3))) and np.allclose(now.quat[:, 3], 1)
+
+
 def test_estimator_is_seeded_and_checks_its_input():
     a = hover_rms("loco-tdoa3", seconds=1.0, settle=0.5, seed=4)
     b = hover_rms("loco-tdoa3", seconds=1.0, settle=0.5, seed=4)

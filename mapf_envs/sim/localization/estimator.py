@@ -453,6 +453,16 @@ class Estimator:
             out_pos[r - 1 :: r], out_vel[r - 1 :: r], quat_out, self._gyro_last.copy()
         )
 
+    def estimate(self) -> EstimateBlock:
+        """The current estimate as one sample: ``pos``/``vel`` (1, M, 3) m, m/s world,
+        ``quat`` (M, 4) (x, y, z, w), ``omega`` (M, 3) rad/s (the last gyro mean)."""
+        if not self._ready:
+            raise RuntimeError("Estimator.estimate before reset")
+        vel = np.einsum("mij,mj->mi", self.R, self.S[:, 3:6])
+        qq = self.q
+        quat = np.stack([qq[:, 1], qq[:, 2], qq[:, 3], qq[:, 0]], axis=1)
+        return EstimateBlock(self.S[None, :, :3].copy(), vel[None], quat, self._gyro_last.copy())
+
     def _tails(self):
         return self._pos, self._vel, self._quat, self._omega
 
