@@ -58,6 +58,31 @@ def test_tdoa2_dead_anchors():
     assert ev0.tick.size == 0  # anchor 0 is the TDMA master
 
 
+@pytest.mark.parametrize("mode", ["tdoa2", "tdoa3", "twr"])
+def test_anchor_outages(mode):
+    pos = still([[1.0, 1.0, 1.0]], 20000)
+    full, _ = run_loco(LocoConfig(mode=mode, **EXACT), pos)
+    cfg = LocoConfig(mode=mode, outage_rate=0.2, outage_s=1.0, **EXACT)
+    ev, st = run_loco(cfg, pos, seed=2)
+    # each anchor is down about rate * duration / (1 + rate * duration) = 1/6 of the time
+    per = np.bincount(np.concatenate([ev.i0, ev.i1 if mode != "twr" else ev.i0]), minlength=8)
+    ref = np.bincount(np.concatenate([full.i0, full.i1 if mode != "twr" else full.i0]),
+                      minlength=8)  # fmt: skip
+    assert 0.4 < per.sum() / ref.sum() < 0.95
+    # anchor 3 (or the TDMA master 0) down until t = 500 ms: silent until then, back after
+    for dead in (3, 0):
+        cfg = LocoConfig(mode=mode, outage_rate=1e-9, **EXACT)
+        rng = np.random.default_rng(5)
+        st = init_state(cfg, ANCHORS, 1, 1, rng)
+        st.down[0, dead] = True
+        st.next_switch[0, dead] = 500.0
+        ev = loco_events(cfg, ANCHORS, st, 1, still([[1.0, 1.0, 1.0]], 1000), 1, rng)
+        uses = (ev.i0 == dead) | ((ev.i1 == dead) & (ev.kind != DISTANCE))
+        assert not np.any(uses & (ev.tick < 498)) and np.any(uses & (ev.tick > 520))
+        if mode == "tdoa2" and dead == 0:
+            assert ev.tick.min() >= 498  # without the master every anchor is silent
+
+
 def test_tdoa3_rate_random_pairs_and_values():
     pos = still([[1.0, 0.7, 0.9]], 2000)
     ev, _ = run_loco(LocoConfig(mode="tdoa3", collision_ms=0.0, **EXACT), pos)

@@ -25,7 +25,9 @@ that stand ``anchor_pos_std`` away from the positions the filter is given (drawn
 world); with
 probability ``nlos_prob`` a multipath / non-line-of-sight *delay* (always positive,
 Lomax-distributed: scale ``nlos_scale``, shape ``nlos_shape``, so heavy-tailed); packets
-lost with ``packet_loss``; anchors listed in ``dead_anchors`` never transmit. A TDoA is the
+lost with ``packet_loss``; anchors listed in ``dead_anchors`` never transmit, and every
+anchor drops out now and then (``outage_rate`` per second, for ``outage_s`` on average,
+exponential; a brown-out, a reboot; off by default). A TDoA is the
 difference of two such ranges. The filter is told the firmware's noise figures
 (``filter_std``): 0.15 m for TDoA (``TDOA_ENGINE_MEASUREMENT_NOISE_STD``, 0.30 m with the
 long-range option) and 0.25 m for TWR (``lpsTwrTag.c``). The TWR tag's own outlier check
@@ -77,6 +79,10 @@ class LocoConfig:
     """probability that a packet (or a TWR exchange) is not received."""
     dead_anchors: tuple[int, ...] = ()
     """anchor ids that never transmit."""
+    outage_rate: float = 0.0
+    """outages per anchor per second (each world apart)."""
+    outage_s: float = 2.0
+    """s, mean duration of an outage."""
     filter_std: float | None = None
     """m, noise std given to the filter; None: the firmware's (0.15 TDoA, 0.25 TWR)."""
     twr_rate_hz: float = 250.0
@@ -105,6 +111,10 @@ class LocoConfig:
                 raise ValueError(f"LocoConfig.{name} must be in [0, 1), got {v!r}")
         if not self.nlos_shape > 1.0:
             raise ValueError(f"LocoConfig.nlos_shape must be > 1, got {self.nlos_shape!r}")
+        if not (math.isfinite(self.outage_rate) and self.outage_rate >= 0.0):
+            raise ValueError(f"LocoConfig.outage_rate must be >= 0, got {self.outage_rate!r}")
+        if not self.outage_s > 0.0:
+            raise ValueError(f"LocoConfig.outage_s must be > 0, got {self.outage_s!r}")
         if not self.twr_rate_hz > 0.0:
             raise ValueError(f"LocoConfig.twr_rate_hz must be > 0, got {self.twr_rate_hz!r}")
 
@@ -133,7 +143,11 @@ class LocoState:
     twr_time: float = 0.0
     """ms, TWR: time of the next exchange."""
     alive: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
-    """(K,) anchors that transmit."""
+    """(K,) anchors that transmit at all."""
+    next_switch: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    """(B, K) ms, when each anchor next fails or recovers (outages)."""
+    down: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
+    """(B, K) whether each anchor is in an outage now."""
 
 
 def init_state(
@@ -158,7 +172,41 @@ def init_state(
         next_tx=rng.uniform(0.0, period, (n_worlds, k)),
         twr_next=np.zeros(m, np.int64),
         alive=alive,
+        next_switch=_first_failures(cfg, n_worlds, k, rng),
+        down=np.zeros((n_worlds, k), bool),
     )
+
+
+def _first_failures(cfg, n_worlds, k, rng):
+    if cfg.outage_rate == 0.0:
+        return np.full((n_worlds, k), np.inf)
+    return rng.exponential(1000.0 / cfg.outage_rate, (n_worlds, k))
+
+
+def anchors_up(cfg: LocoConfig, state: LocoState, t0_ms: int, n_ms: int,
+               rng: np.random.Generator) -> np.ndarray:  # fmt: skip
+    """(B, K, n_ms) bool: which anchor transmits at each tick ``t0_ms + j`` (dead anchors
+    never; outages switch at exponential times). Updates ``state``."""
+    n_worlds, k = state.down.shape
+    up = np.broadcast_to(state.alive[None, :, None], (n_worlds, k, n_ms)).copy()
+    if cfg.outage_rate == 0.0:
+        return up
+    t_end = t0_ms + n_ms
+    for b in range(n_worlds):
+        for a in range(k):
+            t = t0_ms
+            while True:
+                nxt = state.next_switch[b, a]
+                stop = min(nxt, t_end)
+                if state.down[b, a] and stop > t:
+                    up[b, a, int(math.ceil(t - t0_ms)) : int(math.ceil(stop - t0_ms))] = False
+                if nxt >= t_end:
+                    break
+                t = nxt
+                state.down[b, a] = not state.down[b, a]
+                mean = cfg.outage_s * 1000.0 if state.down[b, a] else 1000.0 / cfg.outage_rate
+                state.next_switch[b, a] = nxt + rng.exponential(mean)
+    return up
 
 
 def _tdoa3_period_ms(n_alive: int) -> float:
@@ -188,11 +236,12 @@ def loco_schedule(cfg: LocoConfig, state: LocoState, t0_ms: int, n_ms: int, n_in
     ``|p - a0|``) from ``state.true_anchors`` at the tick. Nothing here depends on the
     trajectory, so a whole horizon can be drawn ahead of the physics. Ticks are relative
     to ``t0_ms``; ``n_instances`` = worlds x ``n_per_world``. Updates ``state``."""
+    up = anchors_up(cfg, state, t0_ms, n_ms, rng)
     if cfg.mode == "tdoa2":
-        return _tdoa2(cfg, state, t0_ms, n_ms, n_instances, n_per_world, rng)
+        return _tdoa2(cfg, state, up, t0_ms, n_ms, n_instances, n_per_world, rng)
     if cfg.mode == "tdoa3":
-        return _tdoa3(cfg, state, t0_ms, n_ms, n_per_world, rng)
-    return _twr(cfg, state, t0_ms, n_ms, n_per_world, rng)
+        return _tdoa3(cfg, state, up, t0_ms, n_ms, n_per_world, rng)
+    return _twr(cfg, state, up, t0_ms, n_ms, n_per_world, rng)
 
 
 def true_values(events: Events, true_anchors: np.ndarray, pos_at: np.ndarray,
@@ -233,7 +282,7 @@ def _tdoa_errors(cfg, state, a0, a1, world, rng, noise_factor=None):
     return e1 - e0
 
 
-def _tdoa2(cfg, state, t0_ms, n_ms, m_count, n_per_world, rng) -> Events:
+def _tdoa2(cfg, state, up, t0_ms, n_ms, m_count, n_per_world, rng) -> Events:
     k = state.bias.shape[1]
     first = math.ceil(t0_ms / TDOA2_SLOT_MS)
     last = math.ceil((t0_ms + n_ms) / TDOA2_SLOT_MS)
@@ -245,7 +294,10 @@ def _tdoa2(cfg, state, t0_ms, n_ms, m_count, n_per_world, rng) -> Events:
     slots, slot_anchor = slots[present], slot_anchor[present]
     tick = (np.floor(slots * TDOA2_SLOT_MS) - t0_ms).astype(np.int64)
     recv = rng.random((m_count, slots.size)) >= cfg.packet_loss
-    recv &= state.alive[slot_anchor][None, :]
+    # an anchor transmits when it is up and hears anchor 0, the TDMA master
+    world = np.arange(m_count) // n_per_world
+    on = up[:, slot_anchor, tick] & up[:, 0, tick]  # (B, S)
+    recv &= on[world]
     mi, si = np.nonzero(recv)  # sorted by m, then slot
     if mi.size == 0:
         return Events.empty()
@@ -264,7 +316,7 @@ def _tdoa2(cfg, state, t0_ms, n_ms, m_count, n_per_world, rng) -> Events:
     return Events.build(tick[si], mi, TDOA_ERR, prev, cur, err, cfg.std_for_filter)
 
 
-def _tdoa3(cfg, state, t0_ms, n_ms, n_per_world, rng) -> Events:
+def _tdoa3(cfg, state, up, t0_ms, n_ms, n_per_world, rng) -> Events:
     n_worlds, k = state.next_tx.shape
     alive_ids = np.flatnonzero(state.alive)
     if alive_ids.size < 2:
@@ -279,9 +331,10 @@ def _tdoa3(cfg, state, t0_ms, n_ms, n_per_world, rng) -> Events:
     inside = times < t_end
     n_in = inside.sum(axis=2)
     state.next_tx = np.take_along_axis(times, n_in[:, :, None], axis=2)[:, :, 0]
-    inside &= state.alive[None, :, None]
     bw, ka, _ = np.nonzero(inside)
     tt = times[inside]
+    on = up[bw, ka, np.clip(np.floor(tt - t0_ms).astype(np.int64), 0, n_ms - 1)]
+    bw, ka, tt = bw[on], ka[on], tt[on]
     if tt.size == 0:
         return Events.empty()
     # collisions within a world: a neighbour in time closer than collision_ms
@@ -306,6 +359,8 @@ def _tdoa3(cfg, state, t0_ms, n_ms, n_per_world, rng) -> Events:
     pick = pick + (pick >= idx)
     other = alive_ids[pick]
     keep &= rng.random(pk.size) >= cfg.packet_loss  # the tag heard the other anchor too
+    tick_pk = np.clip(np.floor(tt[pk] - t0_ms).astype(np.int64), 0, n_ms - 1)
+    keep &= up[bw[pk], other, tick_pk]  # ... which is not in an outage
     mi, pk, cur, other = mi[keep], pk[keep], cur[keep], other[keep]
     degraded = close[pk] & (outcome[keep] == 1)
     t = np.clip((np.floor(tt[pk]) - t0_ms).astype(np.int64), 0, n_ms - 1)
@@ -314,7 +369,7 @@ def _tdoa3(cfg, state, t0_ms, n_ms, n_per_world, rng) -> Events:
     return Events.build(t, mi, TDOA_ERR, other, cur, err, cfg.std_for_filter)
 
 
-def _twr(cfg, state, t0_ms, n_ms, n_per_world, rng) -> Events:
+def _twr(cfg, state, up, t0_ms, n_ms, n_per_world, rng) -> Events:
     k = state.bias.shape[1]
     period = 1000.0 / cfg.twr_rate_hz
     if state.twr_time < t0_ms:
@@ -327,9 +382,11 @@ def _twr(cfg, state, t0_ms, n_ms, n_per_world, rng) -> Events:
     anchor = (state.twr_next[:, None] + np.arange(n_ex)[None, :]) % k  # (M, n_ex)
     state.twr_next = (state.twr_next + n_ex) % k
     ok = rng.random(anchor.shape) >= cfg.packet_loss
-    ok &= state.alive[anchor]
+    tick = np.clip((np.floor(times) - t0_ms).astype(np.int64), 0, n_ms - 1)  # (n_ex,)
+    world = np.arange(anchor.shape[0]) // n_per_world
+    ok &= up[world[:, None], anchor, tick[None, :]]
     mi, ei = np.nonzero(ok)
     a = anchor[mi, ei]
-    t = np.clip((np.floor(times[ei]) - t0_ms).astype(np.int64), 0, n_ms - 1)
+    t = tick[ei]
     err = range_errors(cfg, state.bias, a, mi // n_per_world, rng)
     return Events.build(t, mi, DISTANCE_ERR, a, 0, err, cfg.std_for_filter)
