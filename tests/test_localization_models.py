@@ -16,11 +16,24 @@ from mapf_envs.sim.localization.lighthouse import (
     default_base_stations,
     lighthouse_events,
 )
-from mapf_envs.sim.localization.loco import LocoConfig, init_state, loco_events
+from mapf_envs.sim.localization.loco import (
+    LocoConfig,
+    init_state,
+    loco_events,
+    multipath_amplitude,
+    multipath_delay,
+)
 from mapf_envs.sim.localization.measurements import DISTANCE, TDOA
 from mapf_envs.sim.localization.mocap import MocapConfig, mocap_events
 
-EXACT = dict(range_std=0.0, anchor_bias_std=0.0, anchor_pos_std=0.0, nlos_prob=0.0, packet_loss=0.0)
+EXACT = dict(
+    range_std=0.0,
+    anchor_bias_std=0.0,
+    anchor_pos_std=0.0,
+    multipath_std=0.0,
+    nlos_prob=0.0,
+    packet_loss=0.0,
+)
 ANCHORS = corner_anchors()
 
 
@@ -113,6 +126,7 @@ def test_nlos_delays_are_positive_and_heavy_tailed():
         range_std=0.0,
         anchor_bias_std=0.0,
         anchor_pos_std=0.0,
+        multipath_std=0.0,
         nlos_prob=0.5,
         packet_loss=0.0,
         twr_rate_hz=1000.0,
@@ -125,6 +139,27 @@ def test_nlos_delays_are_positive_and_heavy_tailed():
     assert 0.45 < hit.size / err.size < 0.55
     assert hit.mean() == pytest.approx(0.15 / 1.5, rel=0.15)  # Lomax mean scale/(shape-1)
     assert np.quantile(hit, 0.999) > 8 * np.median(hit)
+
+
+def test_multipath_is_a_smooth_positive_field():
+    cfg = LocoConfig(mode="twr", **{**EXACT, "multipath_std": 0.05})
+    rng = np.random.default_rng(1)
+    st = init_state(cfg, ANCHORS, 1, 1, rng)
+    amp = multipath_amplitude(cfg)
+    pts = rng.uniform(0, 2, (4000, 3))
+    d = np.array([multipath_delay(st.multipath[0, 2], amp, *p) for p in pts])
+    assert d.min() >= 0.0
+    assert np.sqrt(np.mean(d**2)) == pytest.approx(0.05, rel=0.25)
+    # smooth: 1 cm away the delay changes by much less than its size
+    near = np.array([multipath_delay(st.multipath[0, 2], amp, *(p + 0.01)) for p in pts])
+    assert np.median(np.abs(near - d)) < 0.1 * np.median(d)
+    # the numpy path (loco_events) and the kernel's function agree
+    pos = still([pts[0]], 200)
+    ev = loco_events(cfg, ANCHORS, st, 1, pos, 1, rng)
+    exp = np.linalg.norm(pts[0] - ANCHORS[ev.i0], axis=1) + np.array(
+        [multipath_delay(st.multipath[0, a], amp, *pts[0]) for a in ev.i0]
+    )
+    assert np.allclose(ev.val[:, 0], exp, atol=1e-12)
 
 
 def test_noise_and_seeding():

@@ -34,7 +34,7 @@ from .lighthouse import (
     lighthouse_events,
     true_poses,
 )
-from .loco import LocoConfig, init_state, loco_schedule
+from .loco import LocoConfig, init_state, loco_schedule, multipath_amplitude, multipath_delay
 from .measurements import DISTANCE, DISTANCE_ERR, POSITION, SWEEP, TDOA, TDOA_ERR, Events
 from .mocap import MocapConfig, mocap_events
 
@@ -82,6 +82,8 @@ def run_ticks(
     r,
     true_anchors,
     n_per_world,
+    multipath,
+    mp_amp,
 ):
     """Run ``n_ms`` kalman task ticks for all M instances (the loop of ``kalmanTask``).
 
@@ -93,8 +95,10 @@ def run_ticks(
     ``TDOA_ERR``/``DISTANCE_ERR``) get their true part here, at their tick, from the truth
     samples ``pos_s`` (K, M, 3) m (sample ``j // r`` holds tick ``j``) and the anchors'
     true positions ``true_anchors`` (B, K, 3) m (instance ``m`` is in world
-    ``m // n_per_world``). Writes the estimate after each tick to ``out_pos``/``out_vel``
-    (n_ms, M, 3) (world frame, m and m/s); ``n_acc`` (M,) counts fused measurements."""
+    ``m // n_per_world``), plus each anchor's multipath delay there (``multipath`` (B, K, F,
+    4), ``mp_amp`` m: :func:`.loco.multipath_delay`). Writes the estimate after each tick
+    to ``out_pos``/``out_vel`` (n_ms, M, 3) (world frame, m and m/s); ``n_acc`` (M,)
+    counts fused measurements."""
     m_count = S.shape[0]
     work = np.empty(kalman.WORK)
     e = 0
@@ -128,11 +132,9 @@ def run_ticks(
                 w = m // n_per_world
                 smp = j // r
                 a0 = true_anchors[w, ev_i0[e]]
-                d0 = math.sqrt(
-                    (pos_s[smp, m, 0] - a0[0]) ** 2
-                    + (pos_s[smp, m, 1] - a0[1]) ** 2
-                    + (pos_s[smp, m, 2] - a0[2]) ** 2
-                )
+                px, py, pz = pos_s[smp, m, 0], pos_s[smp, m, 1], pos_s[smp, m, 2]
+                d0 = math.sqrt((px - a0[0]) ** 2 + (py - a0[1]) ** 2 + (pz - a0[2]) ** 2)
+                d0 += multipath_delay(multipath[w, ev_i0[e]], mp_amp, px, py, pz)
                 if k == DISTANCE_ERR:
                     kalman.update_distance(
                         S[m], P[m], upd[m : m + 1], anchors[ev_i0[e]], d0 + ev_val[e, 0],
@@ -141,11 +143,8 @@ def run_ticks(
                     n_acc[m] += 1
                 else:
                     a1 = true_anchors[w, ev_i1[e]]
-                    d1 = math.sqrt(
-                        (pos_s[smp, m, 0] - a1[0]) ** 2
-                        + (pos_s[smp, m, 1] - a1[1]) ** 2
-                        + (pos_s[smp, m, 2] - a1[2]) ** 2
-                    )
+                    d1 = math.sqrt((px - a1[0]) ** 2 + (py - a1[1]) ** 2 + (pz - a1[2]) ** 2)
+                    d1 += multipath_delay(multipath[w, ev_i1[e]], mp_amp, px, py, pz)
                     ok = kalman.update_tdoa(
                         S[m], P[m], upd[m : m + 1], of[m], anchors[ev_i0[e]],
                         anchors[ev_i1[e]], d1 - d0 + ev_val[e, 0], ev_std[e], now, work,
@@ -267,6 +266,7 @@ class Estimator:
         )
         self.tail = max(PREDICT_MS, self.mocap.latency_ms)
         self._no_anchors = np.zeros((1, 1, 3))
+        self._no_field = np.zeros((1, 1, 1, 4))
         self.t_ms = 0
         self._ready = False
 
@@ -442,6 +442,8 @@ class Estimator:
             r,
             self.loco_state.true_anchors if self.loco is not None else self._no_anchors,
             self.n_drones,
+            self.loco_state.multipath if self.loco is not None else self._no_field,
+            multipath_amplitude(self.loco) if self.loco is not None else 0.0,
         )
         self._pos, self._vel, self._quat, self._omega = (
             roll_tail(t, a, r, n_ms) for t, a in zip(self._tails(), arrs)

@@ -19,7 +19,11 @@ What the Loco deck hands the Kalman filter, per drone, from the true positions:
   ``twr_rate_hz`` defaults to 250 ranges/s (about 4 ms per exchange, 31 Hz per anchor with
   8 anchors). A dead anchor costs its slot (the exchange times out).
 
-Errors of one range ``|p - a|``: Gaussian time-stamp noise ``range_std``; a constant
+Errors of one range ``|p - a|``: a multipath delay that depends on where the tag is
+(reflections off walls, floor and furniture: a smooth random field per anchor, always >= 0,
+of RMS ``multipath_std`` and correlation length ``multipath_wavelength``: a hovering drone
+sees a constant error, a moving one a slowly drifting one); Gaussian time-stamp noise
+``range_std``; a constant
 per-anchor offset ``anchor_bias_std`` (antenna-delay calibration, drawn per world); anchors
 that stand ``anchor_pos_std`` away from the positions the filter is given (drawn per
 world); with
@@ -41,6 +45,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from planners.jitcache import njit
 
 from .measurements import DISTANCE, DISTANCE_ERR, TDOA, TDOA_ERR, Events
 
@@ -66,6 +72,10 @@ class LocoConfig:
     """m, Gaussian noise of one range (a TDoA has sqrt(2) times it, 0.10 m)."""
     anchor_bias_std: float = 0.03
     """m, std of each anchor's constant range offset (drawn once per world)."""
+    multipath_std: float = 0.03
+    """m, RMS of the position-dependent multipath delay of each anchor."""
+    multipath_wavelength: float = 1.0
+    """m, wavelength of the multipath field's components."""
     anchor_pos_std: float = 0.03
     """m, per-axis error of the anchor positions the filter is given (a survey with a tape
     measure): the true anchors differ from them by this, drawn once per world."""
@@ -111,6 +121,10 @@ class LocoConfig:
                 raise ValueError(f"LocoConfig.{name} must be in [0, 1), got {v!r}")
         if not self.nlos_shape > 1.0:
             raise ValueError(f"LocoConfig.nlos_shape must be > 1, got {self.nlos_shape!r}")
+        if not self.multipath_wavelength > 0.0:
+            raise ValueError(
+                f"LocoConfig.multipath_wavelength must be > 0, got {self.multipath_wavelength!r}"
+            )
         if not (math.isfinite(self.outage_rate) and self.outage_rate >= 0.0):
             raise ValueError(f"LocoConfig.outage_rate must be >= 0, got {self.outage_rate!r}")
         if not self.outage_s > 0.0:
@@ -134,6 +148,9 @@ class LocoState:
     """(B, K) m, each anchor's range offset."""
     true_anchors: np.ndarray
     """(B, K, 3) m, where the anchors really are (the filter uses the configured ones)."""
+    multipath: np.ndarray
+    """(B, K, F, 4): each anchor's multipath field, F plane waves ``(kx, ky, kz, phase)``
+    (rad/m, rad) of amplitude ``multipath_std sqrt(2 / F)`` (see :func:`multipath_delay`)."""
     prev_anchor: np.ndarray
     """(M,) TDoA2: the last anchor each tag received (-1: none yet)."""
     next_tx: np.ndarray
@@ -168,6 +185,7 @@ def init_state(
     return LocoState(
         bias=rng.normal(0.0, cfg.anchor_bias_std, (n_worlds, k)),
         true_anchors=anchors[None] + rng.normal(0.0, cfg.anchor_pos_std, (n_worlds, k, 3)),
+        multipath=_multipath_field(cfg, n_worlds, k, rng),
         prev_anchor=np.full(m, -1, np.int64),
         next_tx=rng.uniform(0.0, period, (n_worlds, k)),
         twr_next=np.zeros(m, np.int64),
@@ -175,6 +193,34 @@ def init_state(
         next_switch=_first_failures(cfg, n_worlds, k, rng),
         down=np.zeros((n_worlds, k), bool),
     )
+
+
+MULTIPATH_WAVES = 6
+"""plane waves per anchor in the multipath field."""
+
+
+def _multipath_field(cfg, n_worlds, k, rng):
+    d = rng.normal(size=(n_worlds, k, MULTIPATH_WAVES, 3))
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    kvec = d * (2.0 * math.pi / cfg.multipath_wavelength)
+    phase = rng.uniform(0.0, 2.0 * math.pi, (n_worlds, k, MULTIPATH_WAVES, 1))
+    return np.concatenate([kvec, phase], axis=-1)
+
+
+@njit(cache=True)
+def multipath_delay(field, amp, x, y, z):
+    """m, the multipath delay at ``(x, y, z)`` m of one anchor's ``field`` (F, 4):
+    ``| amp sum_f cos(k_f . p + phase_f) |`` (``amp`` = ``multipath_std sqrt(2 / F)``, so
+    the sum has RMS ``multipath_std``; the absolute value: a delay, never an advance)."""
+    s = 0.0
+    for f in range(field.shape[0]):
+        s += math.cos(field[f, 0] * x + field[f, 1] * y + field[f, 2] * z + field[f, 3])
+    return abs(amp * s)
+
+
+def multipath_amplitude(cfg: LocoConfig) -> float:
+    """m, amplitude of one plane wave of the multipath field."""
+    return cfg.multipath_std * math.sqrt(2.0 / MULTIPATH_WAVES)
 
 
 def _first_failures(cfg, n_worlds, k, rng):
@@ -244,16 +290,23 @@ def loco_schedule(cfg: LocoConfig, state: LocoState, t0_ms: int, n_ms: int, n_in
     return _twr(cfg, state, up, t0_ms, n_ms, n_per_world, rng)
 
 
-def true_values(events: Events, true_anchors: np.ndarray, pos_at: np.ndarray,
+def true_values(events: Events, state: LocoState, amp: float, pos_at: np.ndarray,
                 n_per_world: int) -> np.ndarray:  # fmt: skip
-    """(E,) m: the error-free value of each scheduled Loco measurement, from the true
-    positions ``pos_at`` (E, 3) m of its instance at its tick."""
+    """(E,) m: the position-dependent part of each scheduled Loco measurement (true range
+    plus multipath delay, or their difference for a TDoA), from the true positions
+    ``pos_at`` (E, 3) m of its instance at its tick; ``amp``: :func:`multipath_amplitude`."""
     world = events.m // n_per_world
-    d0 = np.linalg.norm(pos_at - true_anchors[world, events.i0], axis=1)
+
+    def rng_to(a):
+        d = np.linalg.norm(pos_at - state.true_anchors[world, a], axis=1)
+        fld = state.multipath[world, a]  # (E, F, 4)
+        ph = np.einsum("efi,ei->ef", fld[..., :3], pos_at) + fld[..., 3]
+        return d + np.abs(amp * np.cos(ph).sum(axis=1))
+
+    d0 = rng_to(events.i0)
     if events.kind.size and events.kind[0] == DISTANCE_ERR:
         return d0
-    d1 = np.linalg.norm(pos_at - true_anchors[world, events.i1], axis=1)
-    return d1 - d0
+    return rng_to(events.i1) - d0
 
 
 def loco_events(cfg: LocoConfig, anchors: np.ndarray, state: LocoState, t0_ms: int,
@@ -269,7 +322,8 @@ def loco_events(cfg: LocoConfig, anchors: np.ndarray, state: LocoState, t0_ms: i
     if ev.tick.size == 0:
         return ev
     val = ev.val.copy()
-    val[:, 0] += true_values(ev, state.true_anchors, pos[ev.tick, ev.m], n_per_world)
+    amp = multipath_amplitude(cfg)
+    val[:, 0] += true_values(ev, state, amp, pos[ev.tick, ev.m], n_per_world)
     kind = np.where(ev.kind == DISTANCE_ERR, DISTANCE, TDOA)
     return Events(ev.tick, ev.m, kind, ev.i0, ev.i1, val, ev.std)
 
