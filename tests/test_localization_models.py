@@ -317,16 +317,17 @@ def test_slow_circle_tracked_with_a_consistent_imu():
 def test_loco_estimate_does_not_depend_on_how_time_is_cut(system):
     pts = np.array([[1.0, 1.0, 1.0], [0.4, 1.2, 0.7]])
     outs = []
-    for steps in (250, 5):
+    for steps in (250, 5, 3):
         est = Estimator(system, 2)
         est.reset(pts, rng=np.random.default_rng(9))
         k = steps
         quat = np.zeros((k, 2, 4))
         quat[..., 3] = 1.0
         z = np.zeros((k, 2, 3))
-        res = [est.advance(still(pts, k), z, quat, z, 0.002).pos for _ in range(500 // k)]
+        res = [est.advance(still(pts, k), z, quat, z, 0.002).pos for _ in range(750 // k)]
         outs.append(np.concatenate(res))
-    assert np.allclose(outs[0], outs[1], rtol=0, atol=1e-12)
+    for other in outs[1:]:
+        assert np.allclose(outs[0], other, rtol=0, atol=1e-12)
 
 
 def test_localization_names():
