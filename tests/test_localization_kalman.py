@@ -61,6 +61,23 @@ def test_tdoa_update_matches_the_firmware_equations():
     assert upd[0] == 1
 
 
+def test_tdoa_jacobian_and_innovation_by_hand():
+    # drone at (1, 1, 1), anchors (0, 0, 0) and (2, 0, 0): both at sqrt(3), prediction 0,
+    # h = (p - a1)/d1 - (p - a0)/d0 = ((-1, 1, 1) - (1, 1, 1)) / sqrt(3) = (-2/sqrt(3), 0, 0)
+    S, q, R, P, upd = fresh(pos=(1.0, 1.0, 1.0), std=(0.5, 0.5, 0.1, 0.01, 0.01))
+    a0, a1 = np.zeros(3), np.array([2.0, 0.0, 0.0])
+    pred, hx, hy, hz, ok = kalman.tdoa_jacobian(S, a0, a1)
+    assert ok and pred == 0.0
+    assert (hx, hy, hz) == (pytest.approx(-2 / math.sqrt(3)), 0.0, 0.0)
+    # measurement -0.1 m: innovation -0.1; P_xx = 0.25, hPh = 0.25 * 4/3, R = 0.15^2
+    of = np.array([0.0, 1.0, 0.0])
+    assert kalman.update_tdoa(S, P, upd, of, a0, a1, -0.1, 0.15, 1)
+    k_x = 0.25 * (-2 / math.sqrt(3)) / (0.25 * 4 / 3 + 0.0225)
+    assert S[0] == pytest.approx(1.0 + k_x * -0.1, abs=1e-12)
+    assert S[1] == 1.0 and S[2] == 1.0
+    assert P[0, 0] == pytest.approx(0.25 * 0.0225 / (0.25 * 4 / 3 + 0.0225), rel=1e-12)
+
+
 def test_distance_update_matches_the_firmware_equations():
     S, q, R, P, upd = fresh(pos=(1.0, 0.5, 1.5))
     anchor = np.array([2.0, 0.0, 2.0])
