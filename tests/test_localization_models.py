@@ -196,6 +196,23 @@ def test_lighthouse_angles_fov_and_occlusion():
     assert not np.any((ev2.m == 1) & (ev2.i0 == 0))  # behind base station 0
 
 
+def test_lighthouse_estimator_sees_the_shadow_of_another_drone():
+    bp, _ = default_base_stations()
+    p0 = np.array([1.0, 1.0, 1.0])
+    p1 = p0 + 0.3 * (bp[0] - p0) / np.linalg.norm(bp[0] - p0)  # on the ray to station 0
+    p2 = np.array([0.5, 1.5, 1.0])
+    pts = np.stack([p0, p1, p2])
+    est = Estimator("lighthouse", 3, lighthouse=LighthouseConfig(block_prob=0.0))
+    est.reset(pts, rng=np.random.default_rng(0))
+    k = 250
+    quat = np.zeros((k, 3, 4))
+    quat[..., 3] = 1.0
+    z = np.zeros((k, 3, 3))
+    est.advance(still(pts, k), z, quat, z, 0.002)
+    # 25 revolutions per station x 4 sensors x 2 planes = 200 per station in 0.5 s
+    assert est.n_fused[2] == 400 and est.n_fused[0] == 200
+
+
 def test_mocap_latency_and_rate():
     cfg = MocapConfig(noise_std=0.0, latency_ms=7)
     t = np.arange(7 + 100)

@@ -31,11 +31,21 @@ from .lighthouse import (
     SENSOR_POSITIONS,
     LighthouseConfig,
     default_base_stations,
-    lighthouse_events,
+    lighthouse_schedule,
+    sweep_visible,
     true_poses,
 )
 from .loco import LocoConfig, init_state, loco_schedule, multipath_amplitude, multipath_delay
-from .measurements import DISTANCE, DISTANCE_ERR, POSITION, SWEEP, TDOA, TDOA_ERR, Events
+from .measurements import (
+    DISTANCE,
+    DISTANCE_ERR,
+    POSITION,
+    SWEEP,
+    SWEEP_ERR,
+    TDOA,
+    TDOA_ERR,
+    Events,
+)
 from .mocap import MocapConfig, mocap_events
 
 SYSTEMS = ("loco-tdoa2", "loco-tdoa3", "loco-twr", "lighthouse", "mocap")
@@ -84,6 +94,10 @@ def run_ticks(
     n_per_world,
     multipath,
     mp_amp,
+    quat_s,
+    bs_true_pos,
+    bs_true_rot,
+    lh_geom,
 ):
     """Run ``n_ms`` kalman task ticks for all M instances (the loop of ``kalmanTask``).
 
@@ -98,7 +112,11 @@ def run_ticks(
     ``m // n_per_world``), plus each anchor's multipath delay there (``multipath`` (B, K, F,
     4), ``mp_amp`` m: :func:`.loco.multipath_delay`). Writes the estimate after each tick
     to ``out_pos``/``out_vel`` (n_ms, M, 3) (world frame, m and m/s); ``n_acc`` (M,)
-    counts fused measurements."""
+    counts fused measurements. Scheduled sweeps (``SWEEP_ERR``) are measured from the true
+    pose (``quat_s`` (K, M, 4) (x, y, z, w)) against the base stations' true poses
+    ``bs_true_pos`` (B, L, 3), ``bs_true_rot`` (B, L, 3, 3), with ``lh_geom`` = (field of
+    view horizontal, vertical (rad), occlusion radius (m)) (:func:`.lighthouse.sweep_visible`)
+    and fused against the calibrated ``bs_pos``/``bs_rot``."""
     m_count = S.shape[0]
     work = np.empty(kalman.WORK)
     e = 0
@@ -148,6 +166,49 @@ def run_ticks(
                     ok = kalman.update_tdoa(
                         S[m], P[m], upd[m : m + 1], of[m], anchors[ev_i0[e]],
                         anchors[ev_i1[e]], d1 - d0 + ev_val[e, 0], ev_std[e], now, work,
+                    )  # fmt: skip
+                    if ok:
+                        n_acc[m] += 1
+            elif k == SWEEP_ERR:
+                w = m // n_per_world
+                smp = j // r
+                bsi = ev_i0[e]
+                sb = sensors[ev_i1[e]]
+                qx, qy, qz, qw = (
+                    quat_s[smp, m, 0],
+                    quat_s[smp, m, 1],
+                    quat_s[smp, m, 2],
+                    quat_s[smp, m, 3],
+                )
+                sw = np.empty(3)
+                sw[0] = (
+                    pos_s[smp, m, 0]
+                    + (1 - 2 * (qy * qy + qz * qz)) * sb[0]
+                    + 2 * (qx * qy - qz * qw) * sb[1]
+                    + 2 * (qx * qz + qy * qw) * sb[2]
+                )
+                sw[1] = (
+                    pos_s[smp, m, 1]
+                    + 2 * (qx * qy + qz * qw) * sb[0]
+                    + (1 - 2 * (qx * qx + qz * qz)) * sb[1]
+                    + 2 * (qy * qz - qx * qw) * sb[2]
+                )
+                sw[2] = (
+                    pos_s[smp, m, 2]
+                    + 2 * (qx * qz - qy * qw) * sb[0]
+                    + 2 * (qy * qz + qx * qw) * sb[1]
+                    + (1 - 2 * (qx * qx + qy * qy)) * sb[2]
+                )
+                x, y, z, vis = sweep_visible(
+                    bs_true_pos[w, bsi], bs_true_rot[w, bsi], sw, pos_s, smp, m,
+                    w * n_per_world, n_per_world, lh_geom[0], lh_geom[1], lh_geom[2],
+                )  # fmt: skip
+                if vis:
+                    t = ev_val[e, 1]
+                    meas = kalman.sweep_angle_lh2(x, y, z, t) + ev_val[e, 0]
+                    ok = kalman.update_sweep_angle(
+                        S[m], R[m], P[m], upd[m : m + 1], sb, bs_pos[bsi], bs_rot[bsi], t,
+                        meas, ev_std[e], work,
                     )  # fmt: skip
                     if ok:
                         n_acc[m] += 1
@@ -267,6 +328,10 @@ class Estimator:
         self.tail = max(PREDICT_MS, self.mocap.latency_ms)
         self._no_anchors = np.zeros((1, 1, 3))
         self._no_field = np.zeros((1, 1, 1, 4))
+        lh = self.lighthouse
+        self._lh_geom = np.array([lh.fov_h, lh.fov_v, lh.occlusion_radius])
+        self.bs_true_pos = self.bs_pos[None].copy()
+        self.bs_true_rot = self.bs_rot[None].copy()
         self.t_ms = 0
         self._ready = False
 
@@ -346,9 +411,14 @@ class Estimator:
         self._imu_row0 += drop
         while self._drawn_to < t_last:
             t0 = self._drawn_to + 1
+            ev = None
             if self.loco is not None:
                 ev = loco_schedule(self.loco, self.loco_state, t0, CHUNK_MS, self.m,
                                    self.n_drones, self.rng)  # fmt: skip
+            elif self.system == "lighthouse":
+                ev = lighthouse_schedule(self.lighthouse, self.bs_pos.shape[0], t0, CHUNK_MS,
+                                         self.m, self.rng)  # fmt: skip
+            if ev is not None:
                 parts.append(Events(ev.tick + t0, ev.m, ev.kind, ev.i0, ev.i1, ev.val, ev.std))
             imu.append(self.rng.standard_normal((CHUNK_MS // PREDICT_MS, 2, self.m, 3)))
             self._drawn_to += CHUNK_MS
@@ -395,17 +465,17 @@ class Estimator:
                 self.imu.gyro_noise_std / math.sqrt(n_avg), acc, gyro,
             )  # fmt: skip
             self._gyro_last = gyro[-1]
-        if self.loco is not None:
+        if self.system != "mocap":
             lo = np.searchsorted(self._sched.tick, t_start, "left")
             hi = np.searchsorted(self._sched.tick, t_last, "right")
             sl = [getattr(self._sched, f)[lo:hi] for f in Events.__dataclass_fields__]
             ev = Events(sl[0] - t_start, *sl[1:])
-        else:
-            rows_all = np.arange(L + n_ms)
+        else:  # mocap: positions latency_ms old, from the tail and the samples
+            lat = self.mocap.latency_ms
+            rows_all = np.arange(L - lat, L + n_ms)
             src = np.where(rows_all < L, rows_all, L + (rows_all - L) // r)
-            ext = [np.concatenate([self._pos, arrs[0]])[src], None,
-                   np.concatenate([self._quat, arrs[2]])[src], None]  # fmt: skip
-            ev = self._events(t_start, ext, L, n_ms)
+            hist = np.concatenate([self._pos, arrs[0]])[src]
+            ev = mocap_events(self.mocap, t_start, hist, self.rng)
         out_pos = np.zeros((n_ms, m, 3))
         out_vel = np.zeros((n_ms, m, 3))
         run_ticks(
@@ -444,6 +514,10 @@ class Estimator:
             self.n_drones,
             self.loco_state.multipath if self.loco is not None else self._no_field,
             multipath_amplitude(self.loco) if self.loco is not None else 0.0,
+            arrs[2],
+            self.bs_true_pos,
+            self.bs_true_rot,
+            self._lh_geom,
         )
         self._pos, self._vel, self._quat, self._omega = (
             roll_tail(t, a, r, n_ms) for t, a in zip(self._tails(), arrs)
@@ -467,19 +541,3 @@ class Estimator:
 
     def _tails(self):
         return self._pos, self._vel, self._quat, self._omega
-
-    def _events(self, t_start: int, ext, L: int, n_ms: int) -> Events:
-        pos = ext[0][L:]
-        if self.system == "lighthouse":
-            return lighthouse_events(
-                self.lighthouse,
-                self.bs_true_pos,
-                self.bs_true_rot,
-                t_start,
-                pos,
-                ext[2][L:],
-                self.n_drones,
-                self.rng,
-            )
-        lat = self.mocap.latency_ms
-        return mocap_events(self.mocap, t_start, ext[0][L - lat :], self.rng)

@@ -24,8 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planners.jitcache import njit
+
 from .imu import rotation_xyzw
-from .measurements import SWEEP, Events
+from .measurements import SWEEP, SWEEP_ERR, Events
 
 TILT = math.pi / 6
 """rad, tilt of the LH2 light planes."""
@@ -191,3 +193,69 @@ def _occluded(p, sens, bp, n, radius) -> np.ndarray:
         hit[:, idx, :, idx] = False
         out[:, w0 : w0 + n] = hit.any(axis=-1)
     return out
+
+
+def lighthouse_schedule(cfg: LighthouseConfig, n_bs: int, t0_ms: int, n_ms: int,
+                        n_instances: int, rng: np.random.Generator) -> Events:  # fmt: skip
+    """The sweeps of the ticks ``[t0_ms, t0_ms + n_ms)`` *without their true part*: per
+    revolution of each base station (see :func:`lighthouse_events` for the timing), drone
+    and deck sensor, both planes, kind :data:`.measurements.SWEEP_ERR` with ``val[0]`` the
+    angle noise (rad) and ``val[1]`` the plane tilt (rad); revolutions blocked for a drone
+    (``block_prob``) are left out. Field of view and occlusion by other drones depend on
+    the poses: the estimator checks them at the tick (:func:`sweep_visible`). Ticks
+    relative to ``t0_ms``."""
+    period = 1000.0 / cfg.rotor_hz
+    parts = []
+    n_s = SENSOR_POSITIONS.shape[0]
+    for j in range(n_bs):
+        off = j * period / n_bs
+        k0 = math.ceil((t0_ms - off) / period)
+        k1 = math.ceil((t0_ms + n_ms - off) / period)
+        ticks = (np.floor(np.arange(k0, k1) * period + off) - t0_ms).astype(np.int64)
+        ticks = ticks[(ticks >= 0) & (ticks < n_ms)]
+        if ticks.size == 0:
+            continue
+        seen = rng.random((ticks.size, n_instances)) >= cfg.block_prob
+        r_i, m_i = np.nonzero(seen)
+        n_rev = r_i.size
+        rows = np.repeat(np.arange(n_rev), n_s * 2)
+        sensor = np.tile(np.repeat(np.arange(n_s), 2), n_rev)
+        tilt = np.tile(np.array([-TILT, TILT]), n_rev * n_s)
+        noise = rng.normal(0.0, cfg.angle_std, rows.size)
+        val = np.stack([noise, tilt], axis=1)
+        parts.append(Events.build(ticks[r_i][rows], m_i[rows], SWEEP_ERR, j, sensor, val,
+                                  cfg.filter_std))  # fmt: skip
+    return Events.concat(parts)
+
+
+@njit(cache=True)
+def sweep_visible(bs_pos, bs_rot, sensor, pos_s, smp, m, w0, n, fov_h, fov_v, radius):
+    """The sensor at world position ``sensor`` (3,) m in the rotor frame of the base station
+    at ``bs_pos`` (3,) / ``bs_rot`` (3, 3) (rotor -> world), and whether the base station
+    sees it: in front, inside the field of view ``fov_h`` x ``fov_v`` rad, and no other
+    drone of the world (instances ``w0 .. w0 + n - 1`` at sample ``smp`` of ``pos_s``)
+    within ``radius`` m of the ray. Returns ``(x, y, z, visible)``."""
+    d0, d1, d2 = sensor[0] - bs_pos[0], sensor[1] - bs_pos[1], sensor[2] - bs_pos[2]
+    x = bs_rot[0, 0] * d0 + bs_rot[1, 0] * d1 + bs_rot[2, 0] * d2
+    y = bs_rot[0, 1] * d0 + bs_rot[1, 1] * d1 + bs_rot[2, 1] * d2
+    z = bs_rot[0, 2] * d0 + bs_rot[1, 2] * d1 + bs_rot[2, 2] * d2
+    if x <= 0.0:
+        return x, y, z, False
+    if abs(math.atan2(y, x)) >= fov_h / 2 or abs(math.atan2(z, math.hypot(x, y))) >= fov_v / 2:
+        return x, y, z, False
+    if radius > 0.0:
+        length = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        u0, u1, u2 = d0 / length, d1 / length, d2 / length
+        for o in range(w0, w0 + n):
+            if o == m:
+                continue
+            r0 = pos_s[smp, o, 0] - bs_pos[0]
+            r1 = pos_s[smp, o, 1] - bs_pos[1]
+            r2 = pos_s[smp, o, 2] - bs_pos[2]
+            along = r0 * u0 + r1 * u1 + r2 * u2
+            if along <= 0.0 or along >= length - radius:
+                continue
+            p0, p1, p2 = r0 - along * u0, r1 - along * u1, r2 - along * u2
+            if p0 * p0 + p1 * p1 + p2 * p2 < radius * radius:
+                return x, y, z, False
+    return x, y, z, True

@@ -25,6 +25,10 @@ TDOA_ERR = 4
 instance's true position and the true anchors; ``val[0]`` = its error (m)."""
 DISTANCE_ERR = 5
 """kind: a scheduled TWR range, ``val[0]`` = its error (m) (true part as for TDOA_ERR)."""
+SWEEP_ERR = 6
+"""kind: a scheduled sweep of base station ``i0`` on sensor ``i1``: ``val[0]`` = the angle
+noise (rad), ``val[1]`` = the plane tilt (rad); visibility and the true angle are computed
+by the estimator at the tick."""
 
 
 @dataclass(frozen=True)
