@@ -303,31 +303,45 @@ def test_floor_anchors_lose_the_height():
     assert bad > 2 * good
 
 
-def test_slow_circle_tracked_with_a_consistent_imu():
+@pytest.mark.parametrize(
+    "system, bound",
+    [("loco-tdoa2", 0.12), ("loco-tdoa3", 0.12), ("loco-twr", 0.12), ("lighthouse", 0.02),
+     ("mocap", 0.01)],
+)  # fmt: skip
+def test_slow_circle_tracked_with_a_consistent_imu(system, bound):
     n, dt, k = 1, 0.002, 250
-    est = Estimator("loco-tdoa2", n)
+    est = Estimator(system, n)
     radius, w, c = 0.5, 0.6, np.array([1.0, 1.0, 1.0])
     est.reset(c + [radius, 0, 0], rng=np.random.default_rng(3))
+
+    def pose(t):
+        """position, velocity and the attitude (yaw 0) whose thrust gives the acceleration"""
+        pos = np.stack([c[0] + radius * np.cos(w * t), c[1] + radius * np.sin(w * t),
+                        np.full_like(t, c[2])], 1)  # fmt: skip
+        vel = np.stack([-radius * w * np.sin(w * t), radius * w * np.cos(w * t), 0 * t], 1)
+        zb = -(w**2) * (pos - c) + [0, 0, 9.81]
+        zb /= np.linalg.norm(zb, axis=1, keepdims=True)
+        axis = np.cross([0, 0, 1.0], zb)
+        axis /= np.maximum(np.linalg.norm(axis, axis=1, keepdims=True), 1e-12)
+        ang = np.arccos(zb[:, 2])
+        return pos, vel, np.concatenate([axis * np.sin(ang / 2)[:, None],
+                                         np.cos(ang / 2)[:, None]], 1)  # fmt: skip
+
+    def body_rate(q0, q1):
+        """2 vec(q0^-1 q1) / dt, quaternions (x, y, z, w)"""
+        v0, w0, v1, w1 = -q0[:, :3], q0[:, 3:], q1[:, :3], q1[:, 3:]
+        vec = w0 * v1 + w1 * v0 + np.cross(v0, v1)
+        return 2 * vec / dt
+
     errs = []
     for b in range(16):
         t = (b * k + np.arange(1, k + 1)) * dt
-        pos = np.stack(
-            [c[0] + radius * np.cos(w * t), c[1] + radius * np.sin(w * t), np.full_like(t, c[2])], 1
-        )
-        vel = np.stack([-radius * w * np.sin(w * t), radius * w * np.cos(w * t), 0 * t], 1)
-        acc = -(w**2) * (pos - c)
-        thrust = acc + [0, 0, 9.81]
-        zb = thrust / np.linalg.norm(thrust, axis=1, keepdims=True)
-        # quaternion rotating e_z onto zb (yaw 0)
-        axis = np.cross([0, 0, 1.0], zb)
-        ang = np.arccos(zb[:, 2])
-        nrm = np.linalg.norm(axis, axis=1, keepdims=True)
-        axis = np.where(nrm > 0, axis / np.maximum(nrm, 1e-12), 0)
-        quat = np.concatenate([axis * np.sin(ang / 2)[:, None], np.cos(ang / 2)[:, None]], 1)
-        out = est.advance(pos[:, None], vel[:, None], quat[:, None], np.zeros((k, 1, 3)), dt)
+        pos, vel, quat = pose(t)
+        omega = body_rate(pose(t - dt)[2], quat)
+        out = est.advance(pos[:, None], vel[:, None], quat[:, None], omega[:, None], dt)
         errs.append(np.linalg.norm(out.pos[:, 0] - pos, axis=1))
     e = np.concatenate(errs)[1000:]
-    assert np.sqrt(np.mean(e**2)) < 0.12
+    assert np.sqrt(np.mean(e**2)) < bound
 
 
 @pytest.mark.parametrize("system", ["loco-tdoa2", "loco-tdoa3", "loco-twr"])
