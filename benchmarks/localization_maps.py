@@ -7,7 +7,9 @@ A hovering drone sits at each point of a ``--grid`` x ``--grid`` grid over the 2
 arena at ``--height`` m (the truth fixed, the IMU consistent with it); its Kalman filter
 (:class:`mapf_envs.sim.localization.Estimator`, default models) starts 0.1 m off, runs
 ``--seconds`` s, and the map shows the RMS of the 3-D position error after ``--settle`` s.
-All points of one map share one installation (the same anchor offsets and schedules).
+Each point is a drone alone in its world (TWR anchors serve the drones of one world in
+turns), all worlds sharing one installation (anchor offsets and survey errors, multipath,
+base-station calibration).
 Layouts: the paper's 8 corners of the 2 x 2 x 2 m box, and its 4 floor corners only.
 Writes ``loco_error_maps.png`` and ``lighthouse_error_map.png`` to ``DIR`` and prints the
 mean, median and max of each map, horizontal and vertical parts apart.
@@ -41,8 +43,17 @@ def error_map(
     gx, gy = np.meshgrid(xs, xs, indexing="xy")
     pts = np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, height)], axis=1)
     n = pts.shape[0]
-    est = Estimator(system, n, anchors=anchors, **kw)
+    # one drone per world (TWR anchors serve the drones of a world in turns), all worlds
+    # sharing world 0's installation: anchor offsets, survey errors, multipath, base stations
+    est = Estimator(system, 1, n_worlds=n, anchors=anchors, **kw)
     est.reset(pts + [0.1, -0.1, 0.1], rng=np.random.default_rng(seed))
+    if est.loco is not None:
+        st = est.loco_state
+        for arr in (st.bias, st.true_anchors, st.multipath):
+            arr[:] = arr[0]
+    else:
+        est.bs_true_pos[:] = est.bs_true_pos[0]
+        est.bs_true_rot[:] = est.bs_true_rot[0]
     pos = np.repeat(pts[None], BLOCK, 0)
     zero = np.zeros((BLOCK, n, 3))
     quat = np.zeros((BLOCK, n, 4))

@@ -118,6 +118,10 @@ def test_twr_round_robin_ranges():
     assert ev.i0[:10].tolist() == [0, 1, 2, 3, 4, 5, 6, 7, 0, 1]
     exp = np.linalg.norm(pos[0, 0] - ANCHORS[ev.i0], axis=1)
     assert np.allclose(ev.val[:, 0], exp) and np.all(ev.std == 0.25)
+    # two drones share the anchors in turns: 125 ranges/s each
+    ev2, _ = run_loco(LocoConfig(mode="twr", **EXACT), still([[1.0, 0.7, 0.9]] * 2, 1000))
+    assert np.bincount(ev2.m).tolist() == [125, 125]
+    assert ev2.i0[ev2.m == 1][:3].tolist() == [0, 1, 2]
 
 
 def test_nlos_delays_are_positive_and_heavy_tailed():

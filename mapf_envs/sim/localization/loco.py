@@ -17,7 +17,10 @@ What the Loco deck hands the Kalman filter, per drone, from the true positions:
 * **TWR** (``"twr"``): the tag ranges one anchor at a time, round robin; each exchange
   (poll, answer, final, report) is a few ms. Bitcraze documents no rate that we found;
   ``twr_rate_hz`` defaults to 250 ranges/s (about 4 ms per exchange, 31 Hz per anchor with
-  8 anchors). A dead anchor costs its slot (the exchange times out).
+  8 anchors). A dead anchor costs its slot (the exchange times out). The anchors answer
+  one tag at a time, so the drones of a world share that rate in turns (TDMA, as the
+  firmware's ``LPS_TDMA_ENABLE``): with N drones each ranges ``twr_rate_hz / N`` times a
+  second. Bitcraze presents TWR as the mode for one drone (or a few with TDMA).
 
 Errors of one range ``|p - a|``: a multipath delay that depends on where the tag is
 (reflections off walls, floor and furniture: a smooth random field per anchor, always >= 0,
@@ -96,7 +99,7 @@ class LocoConfig:
     filter_std: float | None = None
     """m, noise std given to the filter; None: the firmware's (0.15 TDoA, 0.25 TWR)."""
     twr_rate_hz: float = 250.0
-    """Hz, TWR ranging exchanges per second (all anchors together)."""
+    """Hz, TWR ranging exchanges per second (all anchors and all drones of a world)."""
     collision_ms: float = 0.2
     """ms, TDoA3 packets closer than this in time collide."""
     collision_noise_factor: float = 3.0
@@ -155,8 +158,8 @@ class LocoState:
     """(M,) TDoA2: the last anchor each tag received (-1: none yet)."""
     next_tx: np.ndarray
     """(B, K) ms, TDoA3: each anchor's next transmit time."""
-    twr_next: np.ndarray
-    """(M,) TWR: the next anchor each tag ranges."""
+    twr_count: int = 0
+    """TWR: index of the next exchange (exchange g: tag ``g % N``, anchor ``(g // N) % K``)."""
     twr_time: float = 0.0
     """ms, TWR: time of the next exchange."""
     alive: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
@@ -188,7 +191,6 @@ def init_state(
         multipath=_multipath_field(cfg, n_worlds, k, rng),
         prev_anchor=np.full(m, -1, np.int64),
         next_tx=rng.uniform(0.0, period, (n_worlds, k)),
-        twr_next=np.zeros(m, np.int64),
         alive=alive,
         next_switch=_first_failures(cfg, n_worlds, k, rng),
         down=np.zeros((n_worlds, k), bool),
@@ -433,14 +435,17 @@ def _twr(cfg, state, up, t0_ms, n_ms, n_per_world, rng) -> Events:
     state.twr_time += period * n_ex
     if n_ex == 0:
         return Events.empty()
-    anchor = (state.twr_next[:, None] + np.arange(n_ex)[None, :]) % k  # (M, n_ex)
-    state.twr_next = (state.twr_next + n_ex) % k
-    ok = rng.random(anchor.shape) >= cfg.packet_loss
-    tick = np.clip((np.floor(times) - t0_ms).astype(np.int64), 0, n_ms - 1)  # (n_ex,)
-    world = np.arange(anchor.shape[0]) // n_per_world
-    ok &= up[world[:, None], anchor, tick[None, :]]
-    mi, ei = np.nonzero(ok)
-    a = anchor[mi, ei]
+    n = n_per_world
+    g = state.twr_count + np.arange(n_ex)
+    state.twr_count += n_ex
+    slot, anchor = g % n, (g // n) % k  # (n_ex,): which tag of each world, which anchor
+    n_worlds = state.bias.shape[0]
+    tick = np.clip((np.floor(times) - t0_ms).astype(np.int64), 0, n_ms - 1)
+    ok = rng.random((n_worlds, n_ex)) >= cfg.packet_loss
+    ok &= up[:, anchor, tick]
+    bi, ei = np.nonzero(ok)
+    mi = bi * n + slot[ei]
+    a = anchor[ei]
     t = tick[ei]
-    err = range_errors(cfg, state.bias, a, mi // n_per_world, rng)
+    err = range_errors(cfg, state.bias, a, bi, rng)
     return Events.build(t, mi, DISTANCE_ERR, a, 0, err, cfg.std_for_filter)
