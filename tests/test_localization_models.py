@@ -365,6 +365,22 @@ def test_loco_estimate_does_not_depend_on_how_time_is_cut(system):
         assert np.allclose(outs[0], other, rtol=0, atol=1e-12)
 
 
+def test_on_the_ground_the_filter_uses_all_accelerometer_axes():
+    # a drone at rest, tilted 0.1 rad about x by the truth but started level: on the ground
+    # (not flying) the accelerometer's y sees gravity and the attitude converges; in flight
+    # only z is used, so it cannot
+    pts = np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0]])
+    est = Estimator("mocap", 2, imu=ImuConfig(acc_bias_std=0.0, gyro_bias_std=0.0))
+    est.reset(pts, rng=np.random.default_rng(0))
+    k = 500
+    quat = np.zeros((k, 2, 4))
+    quat[..., 0], quat[..., 3] = math.sin(0.05), math.cos(0.05)
+    z = np.zeros((k, 2, 3))
+    out = est.advance(still(pts, k), z, quat, z, 0.002, flying=np.array([False, True]))
+    roll = 2 * np.arctan2(out.quat[:, 0], out.quat[:, 3])
+    assert abs(roll[0] - 0.1) < 0.03 and abs(roll[1]) < 0.03
+
+
 def test_localization_names():
     from mapf_envs.sim.localization import LOCALIZATIONS, estimator_for
 

@@ -101,7 +101,8 @@ def run_ticks(
 ):
     """Run ``n_ms`` kalman task ticks for all M instances (the loop of ``kalmanTask``).
 
-    Tick ``j`` is at ``t_start + j`` ms. ``pred_tick`` (P,) ascending ticks with a predict,
+    Tick ``j`` is at ``t_start + j`` ms; ``flying`` (M,) uint8 the firmware's
+    ``quadIsFlying`` per instance. ``pred_tick`` (P,) ascending ticks with a predict,
     ``acc``/``gyro`` (P, M, 3) its IMU means (m/s^2, rad/s); ``last_pred`` (M,) ms of the
     previous predict (updated). Events (``ev_*``, sorted by tick; see
     :mod:`.measurements`) use ``anchors`` (K, 3) m, base stations ``bs_pos`` (L, 3) m and
@@ -136,7 +137,7 @@ def run_ticks(
                     acc[p, m],
                     gyro[p, m],
                     dt,
-                    flying,
+                    flying[m] != 0,
                     q_init[m],
                 )
                 last_pred[m] = now
@@ -425,13 +426,15 @@ class Estimator:
         self._sched = Events.concat(parts) if len(parts) > 1 else parts[0]
         self._imu_n = np.concatenate(imu) if len(imu) > 1 else imu[0]
 
-    def advance(self, pos, vel, quat, omega, dt: float) -> EstimateBlock:
+    def advance(self, pos, vel, quat, omega, dt: float, flying=None) -> EstimateBlock:
         """Run the filters over K physics steps of ``dt`` s (a whole number of ms).
 
         ``pos`` (K, M, 3) m, ``vel`` (K, M, 3) m/s world, ``quat`` (K, M, 4) (x, y, z, w)
         body -> world, ``omega`` (K, M, 3) rad/s body: the truth *after* each step; each
-        sample is held over its ``dt`` for the 1 ms ticks. Returns the estimate at the same
-        K samples (:class:`EstimateBlock`)."""
+        sample is held over its ``dt`` for the 1 ms ticks. ``flying``: the firmware's
+        ``quadIsFlying`` for this block, a bool or (M,) bools (default: the constructor's;
+        the supervisor reports flying once the motors lift the drone). Returns the estimate
+        at the same K samples (:class:`EstimateBlock`)."""
         if not self._ready:
             raise RuntimeError("Estimator.advance before reset")
         r = int(round(dt * 1000.0))
@@ -444,6 +447,8 @@ class Estimator:
                 raise ValueError(f"Estimator.advance: {name} must be (K, {m}, {w}), got {a.shape}")
         k = arrs[0].shape[0]
         n_ms = k * r
+        fl = self.flying if flying is None else flying
+        flying_m = np.broadcast_to(np.asarray(fl, np.uint8), (m,)).copy()
         L = self.tail
         t_start = self.t_ms + 1
         t_last = self.t_ms + n_ms
@@ -487,7 +492,7 @@ class Estimator:
             self.of,
             self.last_pred,
             self.proc,
-            self.flying,
+            flying_m,
             self.q_init,
             t_start,
             n_ms,
