@@ -365,6 +365,21 @@ def test_loco_estimate_does_not_depend_on_how_time_is_cut(system):
         assert np.allclose(outs[0], other, rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("system", ["loco-tdoa3", "loco-twr", "lighthouse", "mocap"])
+def test_converges_from_the_firmware_default_initial_state(system):
+    # kalmanCoreInit: at (0, 0, 0), std 100 m in x, y and 1 m in z
+    pts = np.array([[1.0, 1.0, 1.0], [1.5, 0.4, 1.3]])
+    est = Estimator(system, 2, flying=False)
+    est.reset(pts, rng=np.random.default_rng(0), init_from_truth=False)
+    k = 500
+    quat = np.zeros((k, 2, 4))
+    quat[..., 3] = 1.0
+    z = np.zeros((k, 2, 3))
+    for _ in range(2):
+        out = est.advance(still(pts, k), z, quat, z, 0.002)
+    assert np.linalg.norm(out.pos[-1] - pts, axis=1).max() < 0.25
+
+
 def test_on_the_ground_the_filter_uses_all_accelerometer_axes():
     # a drone at rest, tilted 0.1 rad about x by the truth but started level: on the ground
     # (not flying) the accelerometer's y sees gravity and the attitude converges; in flight
