@@ -131,6 +131,19 @@ def test_predict_by_hand_level_moving_forward():
     assert P[4, 6] == pytest.approx(-kalman.GRAVITY * dt, rel=1e-5)
 
 
+def test_attitude_update_by_hand():
+    S, q, R, P, upd = fresh(std=(0.5, 0.5, 0.1, 0.01, 0.01))
+    meas = np.array([0.0, 0.0, math.sin(0.01), math.cos(0.01)])  # yaw 0.02 rad
+    err = kalman.attitude_error(q, meas)
+    assert err[2] == pytest.approx(2 * math.tan(0.01), rel=1e-12) and err[0] == err[1] == 0
+    kalman.update_attitude(S, q, P, upd, meas, 4.5e-3)
+    gain = 1e-4 / (1e-4 + 4.5e-3**2)
+    assert S[8] == pytest.approx(gain * 2 * math.tan(0.01), rel=1e-12)
+    assert P[8, 8] == pytest.approx(1e-4 * (1 - gain), rel=1e-9)
+    kalman.finalize(S, q, R, P, upd)
+    assert 2 * math.atan2(q[3], q[0]) == pytest.approx(gain * 2 * math.tan(0.01), rel=1e-3)
+
+
 def test_process_noise_by_hand():
     P = np.eye(9) * 0.1
     dt = 0.001

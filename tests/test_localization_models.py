@@ -228,6 +228,23 @@ def test_mocap_latency_and_rate():
     assert np.allclose(ev.val[:, 0], ev.tick * 0.001)
 
 
+def test_mocap_pose_corrects_the_yaw():
+    pts = np.array([[1.0, 1.0, 1.0]])
+    yaw = 0.3
+    k = 500
+    quat = np.zeros((k, 1, 4))
+    quat[..., 2], quat[..., 3] = math.sin(yaw / 2), math.cos(yaw / 2)
+    z = np.zeros((k, 1, 3))
+    got = []
+    for attitude in (False, True):
+        est = Estimator("mocap", 1, mocap=MocapConfig(attitude=attitude))
+        est.reset(pts, yaw=np.zeros(1), rng=np.random.default_rng(0))
+        out = est.advance(still(pts, k), z, quat, z, 0.002)
+        got.append(2 * math.atan2(out.quat[0, 2], out.quat[0, 3]))
+    assert abs(got[0]) < 0.05  # position alone cannot see the yaw of a hovering drone
+    assert got[1] == pytest.approx(yaw, abs=0.01)
+
+
 def test_imu_window_means_hover_and_acceleration():
     cfg = ImuConfig(acc_noise_std=0, gyro_noise_std=0)
     z = np.zeros((1, 3))

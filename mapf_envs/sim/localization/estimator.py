@@ -37,6 +37,7 @@ from .lighthouse import (
 )
 from .loco import LocoConfig, init_state, loco_schedule, multipath_amplitude, multipath_delay
 from .measurements import (
+    ATTITUDE,
     DISTANCE,
     DISTANCE_ERR,
     POSITION,
@@ -232,6 +233,14 @@ def run_ticks(
                 kalman.update_distance(
                     S[m], P[m], upd[m : m + 1], anchors[ev_i0[e]], ev_val[e, 0], ev_std[e], work
                 )
+                n_acc[m] += 1
+            elif k == ATTITUDE:
+                rv0, rv1, rv2 = ev_val[e, 0], ev_val[e, 1], ev_val[e, 2]
+                ang = math.sqrt(rv0 * rv0 + rv1 * rv1 + rv2 * rv2)
+                qm = np.empty(4)
+                sc = math.sin(ang / 2) / ang if ang > 1e-12 else 0.5
+                qm[0], qm[1], qm[2], qm[3] = rv0 * sc, rv1 * sc, rv2 * sc, math.cos(ang / 2)
+                kalman.update_attitude(S[m], q[m], P[m], upd[m : m + 1], qm, ev_std[e], work)
                 n_acc[m] += 1
             elif k == POSITION:
                 kalman.update_position(S[m], P[m], upd[m : m + 1], ev_val[e], ev_std[e], work)
@@ -480,7 +489,8 @@ class Estimator:
             rows_all = np.arange(L - lat, L + n_ms)
             src = np.where(rows_all < L, rows_all, L + (rows_all - L) // r)
             hist = np.concatenate([self._pos, arrs[0]])[src]
-            ev = mocap_events(self.mocap, t_start, hist, self.rng)
+            qhist = np.concatenate([self._quat, arrs[2]])[src] if self.mocap.attitude else None
+            ev = mocap_events(self.mocap, t_start, hist, self.rng, qhist)
         out_pos = np.zeros((n_ms, m, 3))
         out_vel = np.zeros((n_ms, m, 3))
         run_ticks(

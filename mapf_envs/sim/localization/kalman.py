@@ -403,6 +403,57 @@ def update_position(S, P, upd, pos, std, work=None):
 
 
 @njit(cache=True)
+def _update_unit(S, P, upd, idx, error, std, work):
+    """:func:`scalar_update` for the Jacobian ``e_idx`` (a direct measurement of state
+    ``idx``), using ``work`` as scratch."""
+    r = std * std
+    pht = work[:STATE_DIM]
+    K = work[STATE_DIM:]
+    for i in range(STATE_DIM):
+        pht[i] = P[i, idx]
+    hphr = pht[idx] + r
+    for i in range(STATE_DIM):
+        K[i] = pht[i] / hphr
+        S[i] += K[i] * error
+    for i in range(STATE_DIM):
+        for j in range(STATE_DIM):
+            P[i, j] += -K[i] * pht[j] - pht[i] * K[j] + hphr * K[i] * K[j]
+    _bound_symmetric(P)
+    upd[0] = 1
+
+
+@njit(cache=True)
+def attitude_error(q, quat_xyzw):
+    """(3,) rad: the small-angle error ``2 vec(r) / r.w`` of ``r = q^-1 quat`` between the
+    filter's attitude ``q`` (w, x, y, z) and a measured one ``quat_xyzw`` (x, y, z, w)
+    (``mm_pose.c``, Trawny and Roumeliotis eq. 141)."""
+    # q^-1 = (w, -x, -y, -z); r = q^-1 * m
+    w0, x0, y0, z0 = q[0], -q[1], -q[2], -q[3]
+    x1, y1, z1, w1 = quat_xyzw[0], quat_xyzw[1], quat_xyzw[2], quat_xyzw[3]
+    rw = w0 * w1 - x0 * x1 - y0 * y1 - z0 * z1
+    rx = w0 * x1 + x0 * w1 + y0 * z1 - z0 * y1
+    ry = w0 * y1 - x0 * z1 + y0 * w1 + z0 * x1
+    rz = w0 * z1 + x0 * y1 - y0 * x1 + z0 * w1
+    out = np.empty(3)
+    out[0], out[1], out[2] = 2.0 * rx / rw, 2.0 * ry / rw, 2.0 * rz / rw
+    return out
+
+
+@njit(cache=True)
+def update_attitude(S, q, P, upd, quat_xyzw, std, work=None):
+    """The attitude half of ``kalmanCoreUpdateWithPose`` (``mm_pose.c``): a measured
+    attitude ``quat_xyzw`` (x, y, z, w) body -> world, fused as three scalar updates of the
+    attitude error ``D0, D1, D2`` with the error of :func:`attitude_error` (rad) and noise
+    ``std`` rad. (The firmware's pose update is :func:`update_position` then this.)"""
+    if work is None:
+        work = np.empty(WORK)
+    err = attitude_error(q, quat_xyzw)
+    _update_unit(S, P, upd, ID0, err[0], std, work)
+    _update_unit(S, P, upd, ID1, err[1], std, work)
+    _update_unit(S, P, upd, ID2, err[2], std, work)
+
+
+@njit(cache=True)
 def sweep_angle_lh2(x, y, z, t):
     """Lighthouse V2 sweep angle (rad) of a point ``(x, y, z)`` m in the rotor frame for a
     light plane tilted by ``t`` rad: ``atan2(y, x) + asin(z tan(t) / sqrt(x^2 + y^2))``

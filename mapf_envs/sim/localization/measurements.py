@@ -20,6 +20,9 @@ POSITION = 2
 SWEEP = 3
 """kind: ``val[0]`` = sweep angle (rad), ``val[1]`` = plane tilt (rad); base station ``i0``,
 deck sensor ``i1``."""
+ATTITUDE = 7
+"""kind: ``val[0:3]`` = a measured attitude as a rotation vector (rad, body -> world)
+(motion capture's pose; it follows the POSITION event of the same pose)."""
 TDOA_ERR = 4
 """kind: a scheduled TDoA whose true part the estimator computes at the tick from the
 instance's true position and the true anchors; ``val[0]`` = its error (m)."""

@@ -5,7 +5,10 @@ computer streams the position with ``send_extpos`` at about ``rate_hz`` = 100 Hz
 firmware fuses it with ``kalmanCoreUpdateWithPosition`` and the noise std of its parameter
 ``locSrv.extPosStdDev`` (default 0.01 m). The measurement is the true position of
 ``latency_ms`` earlier (camera exposure, processing, radio; 10 ms by default) plus Gaussian
-noise of ``noise_std`` (about a millimetre). Attitude (``send_extpose``) is not modelled.
+noise of ``noise_std`` (about a millimetre). With ``attitude=True`` the full pose is sent
+(``send_extpose``): the firmware's ``kalmanCoreUpdateWithPose`` fuses the position and
+then the attitude (noise ``attitude_noise_std``, filter std ``locSrv.extQuatStdDev``
+4.5e-3 rad).
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .measurements import POSITION, Events
+from .measurements import ATTITUDE, POSITION, Events
 
 
 @dataclass(frozen=True)
@@ -30,6 +33,12 @@ class MocapConfig:
     """ms, age of a position when the filter fuses it."""
     filter_std: float = 0.01
     """m, the std the firmware assumes (``locSrv.extPosStdDev``)."""
+    attitude: bool = False
+    """also send the attitude (``send_extpose``)."""
+    attitude_noise_std: float = 0.002
+    """rad, per-axis noise of a measured attitude."""
+    filter_std_quat: float = 4.5e-3
+    """rad, the attitude std the firmware assumes (``locSrv.extQuatStdDev``)."""
 
     def __post_init__(self) -> None:
         if not self.rate_hz > 0:
@@ -43,13 +52,18 @@ class MocapConfig:
 
 
 def mocap_events(
-    cfg: MocapConfig, t0_ms: int, pos_hist: np.ndarray, rng: np.random.Generator
+    cfg: MocapConfig,
+    t0_ms: int,
+    pos_hist: np.ndarray,
+    rng: np.random.Generator,
+    quat_hist: np.ndarray | None = None,
 ) -> Events:
     """The positions fused in the block ``[t0_ms, t0_ms + T)`` ms.
 
     ``pos_hist`` (latency + T, M, 3) m: true positions at 1 ms ticks, starting
     ``latency_ms`` before ``t0_ms``. Positions are sent at multiples of ``1000 / rate_hz``
-    ms."""
+    ms. With ``cfg.attitude``, ``quat_hist`` (latency + T, M, 4) (x, y, z, w) gives the
+    attitudes, and each position is followed by an ATTITUDE event of the same tick."""
     lat = cfg.latency_ms
     n_ms, m = pos_hist.shape[0] - lat, pos_hist.shape[1]
     period = 1000.0 / cfg.rate_hz
@@ -62,4 +76,27 @@ def mocap_events(
     t = np.repeat(ticks, m)
     mi = np.tile(np.arange(m), ticks.size)
     val = pos_hist[t, mi] + rng.normal(0.0, cfg.noise_std, (t.size, 3))
-    return Events.build(t, mi, POSITION, 0, 0, val, cfg.filter_std)
+    pos_ev = Events.build(t, mi, POSITION, 0, 0, val, cfg.filter_std)
+    if not cfg.attitude:
+        return pos_ev
+    if quat_hist is None:
+        raise ValueError("mocap_events: attitude=True needs quat_hist")
+    q = quat_hist[t, mi]
+    noisy = _rotvec_mul(rng.normal(0.0, cfg.attitude_noise_std, (t.size, 3)), q)
+    att_ev = Events.build(t, mi, ATTITUDE, 0, 0, noisy, cfg.filter_std_quat)
+    return Events.concat([pos_ev, att_ev])  # stable: position first at each tick
+
+
+def _rotvec_mul(noise: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(E, 3) rotation vectors of ``q`` (E, 4) (x, y, z, w) rotated further by the small
+    body-frame rotations ``noise`` (E, 3) rad."""
+    a = np.linalg.norm(noise, axis=1, keepdims=True)
+    axis = noise / np.maximum(a, 1e-15)
+    dq = np.concatenate([axis * np.sin(a / 2), np.cos(a / 2)], axis=1)
+    v0, w0, v1, w1 = q[:, :3], q[:, 3:], dq[:, :3], dq[:, 3:]
+    v = w0 * v1 + w1 * v0 + np.cross(v0, v1)
+    w = w0 * w1 - np.sum(v0 * v1, axis=1, keepdims=True)
+    sign = np.where(w < 0, -1.0, 1.0)
+    v, w = v * sign, w * sign
+    ang = 2 * np.arctan2(np.linalg.norm(v, axis=1, keepdims=True), w)
+    return v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-15) * ang
