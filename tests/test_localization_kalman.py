@@ -244,7 +244,7 @@ def test_covariance_stays_symmetric_positive_definite(seed):
     of = np.array([0.0, 1.0, 0.0])
     anchors = np.array([[0, 0, 0], [2, 0, 0], [2, 2, 0], [0, 2, 2.0]])
     for k in range(60):
-        kind = rng.integers(0, 4)
+        kind = rng.integers(0, 6)
         if kind == 0:
             acc = np.array([0, 0, kalman.GRAVITY]) + rng.normal(0, 1, 3)
             kalman.predict(S, q, R, P, upd, acc, rng.normal(0, 1, 3), 0.01, bool(k % 2), q)
@@ -255,8 +255,17 @@ def test_covariance_stays_symmetric_positive_definite(seed):
             )
         elif kind == 2:
             kalman.update_distance(S, P, upd, anchors[rng.integers(4)], rng.uniform(0.5, 3), 0.25)
-        else:
+        elif kind == 3:
             kalman.update_position(S, P, upd, rng.uniform(0, 2, 3), 0.01)
+        elif kind == 4:
+            t = math.pi / 6 * rng.choice([-1.0, 1.0])
+            kalman.update_sweep_angle(S, R, P, upd, np.array([0.015, 0.0075, 0.0]),
+                                      np.array([-0.3, -0.3, 2.2]), np.eye(3), t,
+                                      rng.normal(0.5, 0.3), 0.001)  # fmt: skip
+        else:
+            qm = rng.normal(size=4)
+            qm[3] = abs(qm[3]) + 2.0  # a moderate rotation
+            kalman.update_attitude(S, q, P, upd, qm / np.linalg.norm(qm), 4.5e-3)
         kalman.add_process_noise(P, 0.001, kalman.PROC_NOISE_DEFAULTS)
         kalman.finalize(S, q, R, P, upd)
         assert np.array_equal(P, P.T)
