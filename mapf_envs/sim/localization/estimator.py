@@ -53,6 +53,7 @@ SYSTEMS = ("loco-tdoa2", "loco-tdoa3", "loco-twr", "lighthouse", "mocap")
 """positioning systems the estimator runs (``localization=`` names)."""
 PREDICT_MS = 10
 """ms between predicts (``PREDICT_RATE`` 100 Hz)."""
+_XYZW = np.array([1, 2, 3, 0])
 CHUNK_MS = 1000
 """ms of Loco schedule and IMU noise drawn at a time (aligned to absolute time, so the
 random stream does not depend on how the caller cuts time into blocks)."""
@@ -403,6 +404,17 @@ class Estimator:
         self._omega = np.zeros((L, m, 3))
         self.t_ms = 0
         self._gyro_last = np.zeros((m, 3))
+        self._flying_m = np.full(m, self.flying, np.uint8)
+        if self.loco is not None:
+            self._true_anchors = self.loco_state.true_anchors
+            self._multipath = self.loco_state.multipath
+            self._mp_amp = multipath_amplitude(self.loco)
+        else:
+            self._true_anchors, self._multipath, self._mp_amp = (
+                self._no_anchors,
+                self._no_field,
+                0.0,
+            )
         self._drawn_to = 0  # ms: schedule and IMU noise drawn for ticks <= this
         self._sched = Events.empty()
         self._imu_n = np.zeros((0, 2, m, 3))
@@ -456,8 +468,10 @@ class Estimator:
                 raise ValueError(f"Estimator.advance: {name} must be (K, {m}, {w}), got {a.shape}")
         k = arrs[0].shape[0]
         n_ms = k * r
-        fl = self.flying if flying is None else flying
-        flying_m = np.broadcast_to(np.asarray(fl, np.uint8), (m,)).copy()
+        if flying is None:
+            flying_m = self._flying_m
+        else:
+            flying_m = np.broadcast_to(np.asarray(flying, np.uint8), (m,)).copy()
         L = self.tail
         t_start = self.t_ms + 1
         t_last = self.t_ms + n_ms
@@ -482,8 +496,9 @@ class Estimator:
         if self.system != "mocap":
             lo = np.searchsorted(self._sched.tick, t_start, "left")
             hi = np.searchsorted(self._sched.tick, t_last, "right")
-            sl = [getattr(self._sched, f)[lo:hi] for f in Events.__dataclass_fields__]
-            ev = Events(sl[0] - t_start, *sl[1:])
+            sc = self._sched
+            ev = Events(sc.tick[lo:hi] - t_start, sc.m[lo:hi], sc.kind[lo:hi], sc.i0[lo:hi],
+                        sc.i1[lo:hi], sc.val[lo:hi], sc.std[lo:hi])  # fmt: skip
         else:  # mocap: positions latency_ms old, from the tail and the samples
             lat = self.mocap.latency_ms
             rows_all = np.arange(L - lat, L + n_ms)
@@ -491,8 +506,8 @@ class Estimator:
             hist = np.concatenate([self._pos, arrs[0]])[src]
             qhist = np.concatenate([self._quat, arrs[2]])[src] if self.mocap.attitude else None
             ev = mocap_events(self.mocap, t_start, hist, self.rng, qhist)
-        out_pos = np.zeros((n_ms, m, 3))
-        out_vel = np.zeros((n_ms, m, 3))
+        out_pos = np.empty((n_ms, m, 3))
+        out_vel = np.empty((n_ms, m, 3))
         run_ticks(
             self.S,
             self.q,
@@ -525,21 +540,21 @@ class Estimator:
             self.n_fused,
             arrs[0],
             r,
-            self.loco_state.true_anchors if self.loco is not None else self._no_anchors,
+            self._true_anchors,
             self.n_drones,
-            self.loco_state.multipath if self.loco is not None else self._no_field,
-            multipath_amplitude(self.loco) if self.loco is not None else 0.0,
+            self._multipath,
+            self._mp_amp,
             arrs[2],
             self.bs_true_pos,
             self.bs_true_rot,
             self._lh_geom,
         )
-        self._pos, self._vel, self._quat, self._omega = (
-            roll_tail(t, a, r, n_ms) for t, a in zip(self._tails(), arrs)
-        )
+        self._pos = roll_tail(self._pos, arrs[0], r, n_ms)
+        self._vel = roll_tail(self._vel, arrs[1], r, n_ms)
+        self._quat = roll_tail(self._quat, arrs[2], r, n_ms)
+        self._omega = roll_tail(self._omega, arrs[3], r, n_ms)
         self.t_ms += n_ms
-        qq = self.q  # (w, x, y, z) -> (x, y, z, w)
-        quat_out = np.stack([qq[:, 1], qq[:, 2], qq[:, 3], qq[:, 0]], axis=1)
+        quat_out = self.q[:, _XYZW]  # (w, x, y, z) -> (x, y, z, w)
         return EstimateBlock(
             out_pos[r - 1 :: r], out_vel[r - 1 :: r], quat_out, self._gyro_last.copy()
         )
