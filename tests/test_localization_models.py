@@ -413,6 +413,25 @@ def test_on_the_ground_the_filter_uses_all_accelerometer_axes():
     assert abs(roll[0] - 0.1) < 0.03 and abs(roll[1]) < 0.03
 
 
+def test_reset_one_world():
+    pts = np.array([[1.0, 1.0, 1.0], [0.5, 0.5, 1.0]])
+    est = Estimator("loco-tdoa3", 1, n_worlds=2)
+    est.reset(pts, rng=np.random.default_rng(0))
+    k = 250
+    quat = np.zeros((k, 2, 4))
+    quat[..., 3] = 1.0
+    z = np.zeros((k, 2, 3))
+    est.advance(still(pts, k), z, quat, z, 0.002)
+    before = est.P[0].copy()
+    moved = np.array([[1.5, 1.5, 0.5]])
+    est.reset_world(1, moved)
+    assert np.array_equal(est.S[1, :3], moved[0]) and est.P[1, 0, 0] == 100.0**2
+    assert np.array_equal(est.P[0], before)
+    new = np.stack([pts[0], moved[0]])
+    out = est.advance(still(new, k), z, quat, z, 0.002)
+    assert np.linalg.norm(out.pos[-1] - new, axis=1).max() < 0.2
+
+
 def test_localization_names():
     from mapf_envs.sim.localization import LOCALIZATIONS, estimator_for
 

@@ -421,6 +421,32 @@ class Estimator:
         self._imu_row0 = 1  # predict number (tick / PREDICT_MS) of _imu_n[0]
         self._ready = True
 
+    def reset_world(self, world: int, pos, yaw=None, init_std=None) -> None:
+        """Restart the filters of world ``world`` only (``kalmanCoreInit`` at ``pos`` (N, 3) m,
+        yaw ``yaw`` (N,) rad, at rest; the outlier filters reset), e.g. when a vectorised
+        env resets one world. The clock, the installation (anchors, base stations) and the
+        random stream go on."""
+        if not self._ready:
+            raise RuntimeError("Estimator.reset_world before reset")
+        if not 0 <= world < self.n_worlds:
+            raise ValueError(f"Estimator.reset_world: world must be in [0, {self.n_worlds})")
+        n = self.n_drones
+        pos = np.asarray(pos, float).reshape(n, 3)
+        yaw = np.zeros(n) if yaw is None else np.asarray(yaw, float).reshape(n)
+        std = np.array(kalman.INIT_STD_DEFAULTS if init_std is None else init_std, float)
+        for i in range(n):
+            m = world * n + i
+            kalman.init(self.S[m], self.q[m], self.R[m], self.P[m], self.upd[m : m + 1],
+                        pos[i], yaw[i], std)  # fmt: skip
+            self.q_init[m] = self.q[m]
+            self.of[m] = (0.0, 1.0, 0.0)
+            self.last_pred[m] = (self.t_ms // PREDICT_MS) * PREDICT_MS
+        sl = slice(world * n, (world + 1) * n)
+        self._pos[:, sl] = pos
+        self._vel[:, sl] = 0.0
+        self._quat[:, sl] = np.stack([0 * yaw, 0 * yaw, np.sin(yaw / 2), np.cos(yaw / 2)], 1)
+        self._omega[:, sl] = 0.0
+
     def _draw_ahead(self, t_last: int) -> None:
         """Draw the Loco schedule and the IMU noise in CHUNK_MS pieces up to tick t_last
         (and forget what lies in the past)."""
