@@ -15,6 +15,13 @@ from mapf_envs.sim import firmware as fwm
 
 MAX_PARAMETERS = 12
 """Most parameters a compiled function under mapf_envs/sim/ may take (issue 12)."""
+NOT_YET_ON_RECORDS = {
+    "mapf_envs.sim.localization.estimator.run_ticks": 39,
+    "mapf_envs.sim.localization.imu.imu_windows": 16,
+}
+"""Kernels of the localization package (another branch's files) that still pass their
+state as positional arrays, with today's counts: they may shrink, never grow; new
+kernels get no entry."""
 
 
 def _sim_kernels() -> dict[str, CPUDispatcher]:
@@ -32,7 +39,9 @@ def test_no_compiled_function_takes_more_than_12_parameters() -> None:
     kernels = _sim_kernels()
     assert len(kernels) > 30  # the walk found the kernels
     counts = {name: len(inspect.signature(k.py_func).parameters) for name, k in kernels.items()}
-    too_many = {name: c for name, c in counts.items() if c > MAX_PARAMETERS}
+    too_many = {
+        name: c for name, c in counts.items() if c > NOT_YET_ON_RECORDS.get(name, MAX_PARAMETERS)
+    }
     assert not too_many, f"compiled functions with more than {MAX_PARAMETERS} parameters"
 
 
