@@ -9,7 +9,8 @@ fleet.close()
 ```
 
 Each physics step (``1 / rate_hz`` s) runs, for all drones at once:
-positioning estimate (:mod:`~mapf_envs.sim.positioning`, refreshed at ``lps.update_hz``)
+positioning estimate (:mod:`~mapf_envs.sim.positioning`, refreshed at ``lps.update_hz``;
+or the onboard EKF, see below)
 -> firmware tick (:mod:`~mapf_envs.sim.firmware`: commander, watchdog, high-level
 commander, PID cascade, mixer -> PWM) -> motor model (PWM -> force ``pwm / 65535 * 0.12 N``
 -> rpm ``sqrt(F / kf)`` -> first-order lag) -> forces (thrust, ground effect, drag, bounded
@@ -25,6 +26,22 @@ drones step in one compiled call (:mod:`~mapf_envs.sim.step`).
 the per-body PyBullet calls (see :mod:`~mapf_envs.sim.physics_pybullet`). Both backends
 integrate identically: same commands give the same trajectories (tested: < 1e-6 m over a
 3 s go_to flight with all effects on; the bound covers rounding differences only).
+
+``localization`` (:data:`~mapf_envs.sim.localization.LOCALIZATIONS`): ``"lps-statistical"``
+(alias ``"lps"``, the default) is the statistical model of the Loco estimate's error,
+fused into the kernel; ``"perfect"`` the truth; ``"loco-tdoa2"``, ``"loco-tdoa3"``,
+``"loco-twr"``, ``"lighthouse"`` and ``"mocap"`` run the firmware's Kalman filter over
+simulated measurements (:mod:`~mapf_envs.sim.localization`, anchors ``anchors`` (K, 3) m,
+default the 8 corners of the 2 x 2 x 2 m arena). The filter advances *between* compiled
+blocks at its 100 Hz rhythm: ``step()`` cuts time at every 10 ms boundary, each piece is one
+compiled call (recording the truth after each step) followed by one vectorised call of the
+filters of that world (all its drones); at each boundary the filter's position and
+velocity become the estimate the firmware flies on for the next 10 ms (as the firmware's
+position loop reads it at 100 Hz). The attitude loops read the true attitude and rates (the
+filter's attitude error is below a degree and its gyro is the truth plus noise);
+:meth:`estimate` reports the filter's quaternion and gyro mean. Each world has its own
+filters and random stream (``SeedSequence(seed).spawn``), so world 0 of a batched fleet
+flies as a one-world fleet of the same seed, bit for bit.
 
 Commands (``send``) are validated as a whole before any is applied (``ValueError``:
 unknown drone id, unknown command type, a limit of :class:`FleetLimits` exceeded); then
@@ -64,8 +81,10 @@ from mapf_envs.commands import (
     group,
 )
 from mapf_envs.sim.firmware import MOTOR_POSITIONS, MOTOR_SPIN, Firmware, FirmwareConfig
+from mapf_envs.sim.localization import LOCALIZATIONS, estimator_for
+from mapf_envs.sim.localization.estimator import Estimator
 from mapf_envs.sim.params import CrazyflieParams, EffectFlags
-from mapf_envs.sim.physics_numpy import REASON_NAMES, NumpyPhysics
+from mapf_envs.sim.physics_numpy import CONTACT_FLOOR, REASON_NAMES, NumpyPhysics
 from mapf_envs.sim.physics_pybullet import PyBulletPhysics
 from mapf_envs.sim.positioning import (
     N_NOISE,
@@ -76,6 +95,7 @@ from mapf_envs.sim.positioning import (
 )
 from mapf_envs.sim.state import SimState
 from mapf_envs.sim.step import (
+    TRUTH,
     pybullet_absorb_prepare,
     pybullet_prepare,
     run_numpy_block,
@@ -83,7 +103,22 @@ from mapf_envs.sim.step import (
 )
 from mapf_envs.vehicle import Estimate, FleetLimits, FleetStatus, State
 
-__all__ = ["Estimate", "Fleet", "FleetLimits", "FleetStatus", "State"]
+__all__ = [
+    "EKF_HZ", "Estimate", "Fleet", "FleetLimits", "FleetStatus", "State", "check_localization",
+]  # fmt: skip
+
+EKF_HZ = 100
+"""Hz: the onboard filter's estimate reaches the firmware's position loop at this rate."""
+
+
+def check_localization(name: str) -> str:
+    """``name`` if it is a ``localization=`` name (:data:`LOCALIZATIONS` or the alias
+    ``"lps"``), else ValueError listing them."""
+    if name == "lps" or name in LOCALIZATIONS:
+        return name
+    raise ValueError(
+        f"localization must be one of {sorted(LOCALIZATIONS)} (or 'lps'), got {name!r}"
+    )
 
 
 def default_starts(n: int, hovering: bool, spacing: float = 0.5) -> np.ndarray:
@@ -102,7 +137,8 @@ class Fleet:
         n_drones: number of drones (all worlds together).
         physics: ``"numpy"`` (numba, fused loop) or ``"pybullet"``.
         rate_hz: physics and firmware tick rate (default 500 Hz).
-        localization: ``"lps"`` (Loco positioning model, ``lps``) or ``"perfect"``.
+        localization: a name of :data:`~mapf_envs.sim.localization.LOCALIZATIONS` or
+            ``"lps"`` (= ``"lps-statistical"``, the model configured by ``lps``).
         seed: seed of the one ``numpy.random.Generator`` all noise comes from.
         starts: (N, 3) m start positions (default: :func:`default_starts`). Drones on the
             floor rest with their centre at half the collision height (0.0125 m).
@@ -112,6 +148,8 @@ class Fleet:
             drone's world.
         arena: optional ((xmin, ymin, zmin), (xmax, ymax, zmax)), or (n_worlds, 2, 3) one
             per world; leaving it is a crash.
+        anchors: (K, 3) m Loco anchor positions (the ``loco-*`` localizations; default the
+            8 corners of the 2 x 2 x 2 m arena, as in the paper).
         effects, params, lps, firmware, limits: configuration dataclasses.
         hovering: start airborne at ``starts``, rotors at hover speed, the high-level
             commander holding position (else on the floor, motors off).
@@ -139,13 +177,13 @@ class Fleet:
         limits: FleetLimits | None = None,
         n_worlds: int = 1,
         parallel: bool | None = None,
+        anchors: np.ndarray | None = None,
     ) -> None:
         if not (isinstance(n_drones, (int, np.integer)) and n_drones >= 1):
             raise ValueError(f"n_drones must be an int >= 1, got {n_drones!r}")
         if physics not in ("numpy", "pybullet"):
             raise ValueError(f"physics must be 'numpy' or 'pybullet', got {physics!r}")
-        if localization not in ("lps", "perfect"):
-            raise ValueError(f"localization must be 'lps' or 'perfect', got {localization!r}")
+        self.localization = check_localization(localization)
         if not (math.isfinite(rate_hz) and rate_hz >= 100.0):
             raise ValueError(f"rate_hz must be >= 100, got {rate_hz!r}")
         if not (isinstance(n_worlds, (int, np.integer)) and n_worlds >= 1):
@@ -177,6 +215,15 @@ class Fleet:
             )
         self._spu = int(round(spu))
         self.rng = np.random.default_rng(seed)
+        ekf = localization not in ("lps", "lps-statistical", "perfect")
+        if ekf:
+            r = self.rate_hz / EKF_HZ
+            if abs(r - round(r)) > 1e-9 or abs(1000.0 / self.rate_hz % 1.0) > 1e-9:
+                raise ValueError(
+                    f"localization={localization!r} needs rate_hz a multiple of {EKF_HZ} Hz "
+                    f"with a whole number of ms per step, got {self.rate_hz}"
+                )
+            self._spu = int(round(r))
 
         per_world = n // self.n_worlds
         if starts is None:
@@ -212,9 +259,27 @@ class Fleet:
             raise ValueError("firmware.rate_hz must equal rate_hz (one tick per physics step)")
         self.firmware.reset(body.pos, np.zeros(n), np.full(n, bool(hovering)))
 
-        self._lps_config = positioning_config(lps, self._spu)
-        self._positioning = stationary_records(n, lps, self.rng)
-        write_estimate_range(self.physics.body, self._positioning, lps.perfect, True, 0, n)
+        self._lps_config = positioning_config(lps, self._spu, external=ekf)
+        if ekf:  # the statistical model draws nothing
+            self._positioning = stationary_records(n, LpsConfig(perfect=True), self.rng)
+        else:
+            self._positioning = stationary_records(n, lps, self.rng)
+        write_estimate_range(self.physics.body, self._positioning, not ekf and lps.perfect,
+                             True, 0, n)  # fmt: skip
+        self.estimators: list[Estimator] = []
+        if ekf:
+            seeds = np.random.SeedSequence(seed).spawn(self.n_worlds)
+            self._ekf_rngs = [np.random.default_rng(sq) for sq in seeds]
+            for w in range(self.n_worlds):
+                est = estimator_for(localization, per_world, 1, anchors=anchors)
+                sl = slice(w * per_world, (w + 1) * per_world)
+                est.reset(body.pos[sl], np.zeros(per_world), rng=self._ekf_rngs[w])
+                self.estimators.append(est)
+            self._ekf_quat = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+            self._ekf_omega = np.zeros((n, 3))
+            self._write_ekf([e.estimate() for e in self.estimators])
+        self._trace = np.zeros((self._spu if ekf else 0, n), dtype=TRUTH)
+        self._no_noise = np.zeros((1, n, N_NOISE))
         # drones on the floor: the HL has saved the estimate as its last setpoint (as at
         # every 100 Hz tick of an idle planner), so a first Takeoff plans from it
         idle = ~np.full(n, bool(hovering))
@@ -256,7 +321,11 @@ class Fleet:
         """The estimate the firmware used at the latest tick (copies)."""
         s = self.physics.state
         est = self._est
-        return Estimate(est[:, 0:3].copy(), est[:, 3:6].copy(), s.quat.copy(), s.omega.copy())
+        if self.estimators:
+            quat, omega = self._ekf_quat.copy(), self._ekf_omega.copy()
+        else:
+            quat, omega = s.quat.copy(), s.omega.copy()
+        return Estimate(est[:, 0:3].copy(), est[:, 3:6].copy(), quat, omega)
 
     def status(self) -> FleetStatus:
         """Per-drone motors, lock, crash and contact status."""
@@ -372,6 +441,9 @@ class Fleet:
         k = int(k)
         if k <= 0:
             return
+        if self.estimators:
+            self._step_ekf(k)
+            return
         n_upd = 0
         if not self.lps.perfect:
             n_upd = (self.steps + k - 1) // self._spu - (self.steps - 1) // self._spu
@@ -386,12 +458,53 @@ class Fleet:
         self.steps += k
         self._after_block()
 
-    def _run_numpy(self, k: int, noise: np.ndarray) -> None:
+    def _step_ekf(self, k: int) -> None:
+        """``k`` steps with the onboard EKF: pieces up to each 10 ms boundary, each one
+        compiled block (recording the truth) and one filter advance per world; the estimate
+        is written at the boundaries only, so cutting time differently changes nothing."""
+        spu = self._spu
+        trace = self._trace
+        n = self.n_worlds
+        per = self.n // n
+        while k > 0:
+            j = min(k, spu - self.steps % spu)
+            rows = trace[:j]
+            if self.physics_name == "numpy":
+                self._run_numpy(j, self._no_noise, rows)
+            else:
+                self._run_pybullet(j, self._no_noise, rows)
+            self.steps += j
+            k -= j
+            airborne = (self.physics.contacts.contact & CONTACT_FLOOR) == 0
+            outs = []
+            for w, est in enumerate(self.estimators):
+                sl = slice(w * per, (w + 1) * per)
+                tw = rows[:, sl]
+                outs.append(est.advance(tw["pos"], tw["vel"], tw["quat"], tw["omega"],
+                                        self.dt, flying=airborne[sl]))  # fmt: skip
+            if self.steps % spu == 0:
+                self._write_ekf(outs)
+            self._after_block()
+
+    def _write_ekf(self, outs) -> None:
+        """The filters' latest estimates (one :class:`EstimateBlock` per world) become the
+        position and velocity the firmware reads; quaternion and gyro kept for
+        :meth:`estimate`."""
+        per = self.n // self.n_worlds
+        for w, out in enumerate(outs):
+            sl = slice(w * per, (w + 1) * per)
+            est = self._positioning["est"]
+            est[sl, 0:3] = out.pos[-1]
+            est[sl, 3:6] = out.vel[-1]
+            self._ekf_quat[sl] = out.quat
+            self._ekf_omega[sl] = out.omega
+
+    def _run_numpy(self, k: int, noise: np.ndarray, trace=None) -> None:
         kernel = run_numpy_block_parallel if self.parallel else run_numpy_block
-        kernel(self._sim, k, self.steps, noise)
+        kernel(self._sim, k, self.steps, noise, self._trace[:0] if trace is None else trace)
         self.physics.steps += k
 
-    def _run_pybullet(self, k: int, noise: np.ndarray) -> None:
+    def _run_pybullet(self, k: int, noise: np.ndarray, trace=None) -> None:
         """``k`` steps: per step the PyBullet calls (``push``) and one numba call that
         absorbs the poses and, in free flight, prepares the next step's wrenches."""
         ph = self.physics
@@ -409,6 +522,10 @@ class Fleet:
                 ph.after_absorb(n_near)
                 if more:
                     u = pybullet_prepare(sim, step0 + j + 1, u, noise)
+            if trace is not None:
+                b = ph.body
+                for f in ("pos", "vel", "quat", "omega"):
+                    trace[f][j] = b[f]
 
     def _after_block(self) -> None:
         """Lock the firmware of newly crashed drones; collect firmware events."""

@@ -91,9 +91,11 @@ def lowpass_gain(dt: float, tau: float, smooth_tau: float) -> float:
     return math.sqrt((1.0 - b) * (1.0 + a * b) / ((1.0 + b) * (1.0 - a * b)))
 
 
-def positioning_config(cfg: LpsConfig, spu: int) -> np.ndarray:
+def positioning_config(cfg: LpsConfig, spu: int, external: bool = False) -> np.ndarray:
     """The (1,) :data:`~mapf_envs.sim.state.POSITIONING_CONFIG` record of the kernels, for
-    an estimator update every ``spu`` physics steps."""
+    an estimator update every ``spu`` physics steps. ``external``: the kernels leave the
+    estimate's position and velocity alone (the Fleet writes them from the onboard EKF
+    between blocks) and write only the attitude and body rates, from the truth."""
     dt = 1.0 / cfg.update_hz
     a = math.exp(-dt / cfg.tau)
     ab = math.exp(-dt / cfg.bias_tau)
@@ -103,7 +105,8 @@ def positioning_config(cfg: LpsConfig, spu: int) -> np.ndarray:
     p = cfg.outlier_rate * dt
     out = np.zeros(1, dtype=POSITIONING_CONFIG)
     out["spu"] = spu
-    out["perfect"] = cfg.perfect
+    out["perfect"] = cfg.perfect and not external
+    out["external"] = external
     out["a_fast"] = a
     out["q_fast"] = sig_fast * math.sqrt(1.0 - a * a)
     out["a_bias"] = ab

@@ -158,6 +158,7 @@ PHYSICS_CONFIG_FIELDS: tuple[Field, ...] = (
 POSITIONING_CONFIG_FIELDS: tuple[Field, ...] = (
     ("spu", "i8", (), "physics steps per estimator update"),
     ("perfect", "?", (), "report the truth"),
+    ("external", "?", (), "position and velocity are written between blocks (onboard EKF)"),
     ("a_fast", "f8", (), "AR(1) factor of the fast component per update"),
     ("q_fast", "f8", (), "m, innovation std of the fast component"),
     ("a_bias", "f8", (), "AR(1) factor of the bias per update"),

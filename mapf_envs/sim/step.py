@@ -15,6 +15,9 @@ Per physics step ``s`` (time ``s dt``), for the drones of one world: the estimat
 updates every ``spu`` steps (one row of the pre-drawn ``noise`` (U, N, 10) per update,
 ``u`` counts the rows used), the estimate is written, the firmware ticks, its PWM sets the
 rotor commands (or the rpm override does), then the physics step (stamped ``s + 1``).
+With the onboard EKF (``positioning_config.external``) the kernels write only the
+estimate's attitude and rates; the Fleet advances the filter between blocks on the truth
+each block records after every step (``trace``, (k, N) :data:`TRUTH` records).
 """
 
 from __future__ import annotations
@@ -25,9 +28,35 @@ from mapf_envs.sim.firmware import firmware_tick_range
 from mapf_envs.sim.physics_numpy import command_rotors, physics_step_world
 from mapf_envs.sim.physics_pybullet import absorb_poses, pybullet_inputs
 from mapf_envs.sim.positioning import lps_update_range, write_estimate_range
+from mapf_envs.sim.state import record_dtype
 from planners.jitcache import njit
 
 _FAST = dict(cache=True, error_model="numpy")
+
+TRUTH = record_dtype((
+    ("pos", "f8", (3,), "m, world frame"),
+    ("vel", "f8", (3,), "m/s, world frame"),
+    ("quat", "f8", (4,), "(x, y, z, w), body -> world"),
+    ("omega", "f8", (3,), "rad/s, body frame"),
+))  # fmt: skip
+"""One truth sample per drone and step (what the onboard estimator's models measure)."""
+
+
+@njit(**_FAST)
+def record_truth(trace, s: int, body, lo: int, hi: int) -> None:
+    """Copy the truth of drones ``lo .. hi - 1`` into row ``s`` of ``trace`` (k, N) TRUTH
+    records (nothing when ``trace`` has no rows)."""
+    if trace.shape[0] == 0:
+        return
+    for i in range(lo, hi):
+        b = body[i]
+        t = trace[s, i]
+        for ax in range(3):
+            t.pos[ax] = b.pos[ax]
+            t.vel[ax] = b.vel[ax]
+            t.omega[ax] = b.omega[ax]
+        for ax in range(4):
+            t.quat[ax] = b.quat[ax]
 
 
 @njit(**_FAST)
@@ -36,7 +65,7 @@ def estimate_and_command(step, noise, u, lo, hi, body, lps, fw, pc, lc, fc) -> i
     ``lo .. hi - 1``; returns the next noise row ``u``. Records: ``body`` BODY,
     ``lps`` POSITIONING, ``fw`` FIRMWARE; ``pc``, ``lc``, ``fc``: the physics, positioning
     and firmware configuration records."""
-    refresh = step % lc.spu == 0
+    refresh = step % lc.spu == 0 and not lc.external
     if refresh and not lc.perfect:
         lps_update_range(noise[u], lc, lps, lo, hi)
         u += 1
@@ -47,10 +76,11 @@ def estimate_and_command(step, noise, u, lo, hi, body, lps, fw, pc, lc, fc) -> i
 
 
 @njit(**_FAST)
-def world_block(sim, k: int, step0: int, noise, w: int) -> None:
+def world_block(sim, k: int, step0: int, noise, w: int, trace) -> None:
     """``k`` fused steps (estimate, firmware, motors, forces, integration, contacts) of world
-    ``w`` of ``sim``, from step ``step0``. Worlds share nothing writable, so stepping them
-    one after the other or in parallel gives the same bits."""
+    ``w`` of ``sim``, from step ``step0``; the truth after step ``s`` goes to ``trace[s]``
+    (see :func:`record_truth`). Worlds share nothing writable, so stepping them one after
+    the other or in parallel gives the same bits."""
     body = sim.body
     contact = sim.contact
     lps = sim.positioning
@@ -66,22 +96,24 @@ def world_block(sim, k: int, step0: int, noise, w: int) -> None:
         step = step0 + s
         u = estimate_and_command(step, noise, u, world.lo, world.hi, body, lps, fw, pc, lc, fc)
         physics_step_world(body, contact, work, world, boxes, pc, step + 1)
+        record_truth(trace, s, body, world.lo, world.hi)
 
 
 @njit(**_FAST)
-def run_numpy_block(sim, k: int, step0: int, noise) -> None:
-    """``k`` fused steps of every world of ``sim`` (numpy backend), world by world."""
+def run_numpy_block(sim, k: int, step0: int, noise, trace) -> None:
+    """``k`` fused steps of every world of ``sim`` (numpy backend), world by world; the
+    truth after each step goes to ``trace`` ((k, N) :data:`TRUTH`, or (0, N): none)."""
     for w in range(sim.worlds.shape[0]):
-        world_block(sim, k, step0, noise, w)
+        world_block(sim, k, step0, noise, w, trace)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def run_numpy_block_parallel(sim, k: int, step0: int, noise) -> None:
+def run_numpy_block_parallel(sim, k: int, step0: int, noise, trace) -> None:
     """:func:`run_numpy_block` with the worlds spread over numba's threads (``prange``):
     each world runs its ``k`` steps on one thread, so the result is bit-identical to the
     serial kernel whatever the number of threads."""
     for w in prange(sim.worlds.shape[0]):
-        world_block(sim, k, step0, noise, w)
+        world_block(sim, k, step0, noise, w, trace)
 
 
 @njit(**_FAST)
