@@ -1,0 +1,113 @@
+"""``localization=`` in the Fleet and the env: every name flies, the onboard EKF's error
+through the Fleet lies in each system's band, and batching or cutting time changes no bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import mapf_envs
+from mapf_envs.commands import GoTo, Takeoff
+from mapf_envs.sim import Fleet
+from mapf_envs.sim.localization import LOCALIZATIONS
+
+NAMES = sorted(LOCALIZATIONS) + ["lps"]
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_fleet_accepts_every_localization_name(name: str) -> None:
+    """Each name builds a fleet that takes off; the estimate stays near the truth."""
+    with Fleet(2, physics="numpy", localization=name, seed=0) as fleet:
+        fleet.send({0: Takeoff(0.5, 1.0)})
+        fleet.step(1.2)
+        err = np.abs(fleet.estimate().pos - fleet.truth().pos).max()
+        assert err < 0.5
+        assert fleet.truth().pos[0, 2] > 0.3
+
+
+def test_unknown_localization_is_refused_with_the_names() -> None:
+    with pytest.raises(ValueError, match="loco-tdoa3"):
+        Fleet(1, physics="numpy", localization="gps")
+    with pytest.raises(ValueError, match="rate_hz"):
+        Fleet(1, physics="numpy", localization="mocap", rate_hz=300)
+
+
+def test_lps_is_an_alias_of_lps_statistical() -> None:
+    out = []
+    for name in ("lps", "lps-statistical"):
+        with Fleet(2, physics="numpy", localization=name, seed=4, hovering=True) as f:
+            f.step(0.3)
+            out.append(f.estimate().pos)
+    np.testing.assert_array_equal(out[0], out[1])
+
+
+# hovering 3 s (first second dropped): RMS of |estimate - truth|, m (low, high)
+BANDS = {
+    "loco-tdoa2": (0.005, 0.15),
+    "loco-tdoa3": (0.005, 0.15),
+    "loco-twr": (0.005, 0.15),
+    "lighthouse": (0.0003, 0.02),
+    "mocap": (0.0002, 0.006),
+    "perfect": (0.0, 1e-4),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BANDS))
+def test_hover_error_through_the_fleet_is_in_the_systems_band(name: str) -> None:
+    """The firmware flies on the filter: the drones hold position and the estimate's error
+    is what each system delivers (Loco ~cm, Lighthouse ~mm, mocap ~1 mm)."""
+    with Fleet(3, physics="numpy", localization=name, seed=2, hovering=True) as fleet:
+        start = fleet.truth().pos
+        fleet.step(1.0)
+        errs = []
+        for _ in range(20):
+            fleet.step(0.1)
+            errs.append(np.linalg.norm(fleet.estimate().pos - fleet.truth().pos, axis=1))
+        rms = float(np.sqrt(np.mean(np.square(errs))))
+        lo, hi = BANDS[name]
+        assert lo <= rms <= hi, f"{name}: hover RMS {rms:.4f} m outside [{lo}, {hi}]"
+        assert np.abs(fleet.truth().pos - start).max() < 0.3  # flew on it, stayed put
+
+
+def _fly(n_worlds: int, cuts, name: str = "loco-tdoa3", physics: str = "numpy"):
+    fleet = Fleet(2 * n_worlds, physics=physics, localization=name, seed=5,
+                  n_worlds=n_worlds, parallel=False)  # fmt: skip
+    fleet.send({i: Takeoff(0.6, 1.0) for i in range(2 * n_worlds)})
+    for c in cuts:
+        fleet.step(c)
+    fleet.send({0: GoTo(1.0, 1.0, 0.8, 0.0, duration=1.0)})
+    fleet.step(0.5)
+    out = fleet.truth().pos, fleet.estimate().pos, fleet.estimate().quat
+    fleet.close()
+    return out
+
+
+def test_world_zero_of_a_batch_is_the_one_world_fleet_bit_for_bit() -> None:
+    one = _fly(1, [0.6])
+    batch = _fly(3, [0.6])
+    for a, b in zip(one, batch, strict=True):
+        np.testing.assert_array_equal(a, b[:2])
+    assert not np.array_equal(batch[1][:2], batch[1][2:4])  # worlds draw their own noise
+
+
+def test_cutting_time_differently_changes_nothing() -> None:
+    a = _fly(1, [0.6])
+    b = _fly(1, [0.006, 0.194, 0.01, 0.39])
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_pybullet_flies_the_ekf_too() -> None:
+    pos, est, _ = _fly(1, [0.6], name="mocap", physics="pybullet")
+    assert pos[0, 2] > 0.4 and np.abs(est - pos).max() < 0.02
+
+
+def test_env_takes_the_localization_names() -> None:
+    env = mapf_envs.parallel_env(scenario="arena-1", physics="numpy", localization="loco-tdoa2")
+    env.reset(seed=0)
+    fleet = env.unwrapped.backend.fleet
+    assert fleet.localization == "loco-tdoa2" and fleet.estimators
+    env.step({a: env.action_space(a).sample() for a in env.agents})
+    env.close()
+    with pytest.raises(ValueError, match="localization"):
+        mapf_envs.parallel_env(scenario="arena-1", physics="numpy", localization="gps")
