@@ -68,9 +68,10 @@ from controllers import CONTROLLERS
 from controllers.base import Controller
 from mapf_envs.metrics import FlightLog, FlightMetrics, flight_metrics
 from mapf_envs.scenarios import DEFAULT_SCENARIO, Scenario
+from mapf_envs.sim.localization import LOCALIZATIONS
 
 PHYSICS = ("numpy", "pybullet")
-LOCALIZATION = ("lps", "perfect")
+LOCALIZATION = ("lps", *LOCALIZATIONS)
 EXECUTORS = ("local", "ray")
 
 #: columns of the tidy CSV, one row per run and agent (units: m, s)

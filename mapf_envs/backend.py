@@ -42,7 +42,8 @@ class SimBackend:
     """The simulated fleet as a :class:`Backend`.
 
     Parameters: ``n`` drones; ``physics`` ('pybullet' or 'numpy'), ``rate_hz`` (physics
-    and firmware rate, Hz), ``localization`` ('lps' or 'perfect'), ``obstacles`` (M, 2, 3)
+    and firmware rate, Hz), ``localization`` (a name of
+    :data:`mapf_envs.sim.localization.LOCALIZATIONS` or 'lps'), ``obstacles`` (M, 2, 3)
     boxes m, ``arena`` ((xmin, ymin, zmin), (xmax, ymax, zmax)) m; ``fleet_kwargs`` go to
     :class:`~mapf_envs.sim.Fleet` unchanged (effects, params, lps, firmware, limits).
     """
@@ -59,8 +60,9 @@ class SimBackend:
     ) -> None:
         if physics not in ("numpy", "pybullet"):
             raise ValueError(f"physics must be 'numpy' or 'pybullet', got {physics!r}")
-        if localization not in ("lps", "perfect"):
-            raise ValueError(f"localization must be 'lps' or 'perfect', got {localization!r}")
+        from mapf_envs.sim.fleet import check_localization
+
+        check_localization(localization)
         if not rate_hz >= 100.0:
             raise ValueError(f"rate_hz must be >= 100 Hz, got {rate_hz!r}")
         self.n = int(n)

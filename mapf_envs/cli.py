@@ -151,9 +151,12 @@ def _bench_common(p: argparse.ArgumentParser, physics: str, out: str, runs: int)
     p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
     p.add_argument(
         "--localization",
-        choices=("lps", "perfect"),
+        choices=("lps", "lps-statistical", "perfect", "loco-tdoa2", "loco-tdoa3", "loco-twr",
+                 "lighthouse", "mocap"),
         default="lps",
-        help="Loco positioning noise or perfect estimates (default lps)",
+        help="positioning: the statistical Loco model (lps = lps-statistical, the "
+        "default), perfect, or the onboard EKF over loco-tdoa2/3, loco-twr, lighthouse, "
+        "mocap (mapf_envs.sim.localization.LOCALIZATIONS)",
     )
     p.add_argument(
         "--physics",

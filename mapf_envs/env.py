@@ -226,7 +226,8 @@ class CrazyflieMapfEnv(ParallelEnv):
         if backend is None:
             backend = SimBackend(
                 self.n, physics=physics, rate_hz=rate_hz, localization=localization,
-                obstacles=sc.obstacles, arena=self.crash_box, **fleet_kwargs,
+                obstacles=sc.obstacles, arena=self.crash_box,
+                **{"anchors": sc.anchors, **fleet_kwargs},
             )  # fmt: skip
         elif fleet_kwargs:
             raise ValueError(f"fleet options {sorted(fleet_kwargs)} need the default backend")

@@ -112,6 +112,7 @@ class WorldConfig:
     """(N, 3) m on the floor (default: :func:`mapf_envs.sim.fleet.default_starts`)"""
     physics: str = "numpy"
     localization: str = "lps"
+    """a ``localization=`` name of the Fleet (``mapf_envs.sim.localization.LOCALIZATIONS``)"""
     seed: int | None = 0
     rate_hz: float = 500.0
     chunk: float = 0.01
