@@ -132,6 +132,10 @@ def _plan_run(a: argparse.Namespace) -> int:
 DEMO_PHYSICS = "pybullet"
 DEMO_RUNS = 13
 DEMO_OUT = "runs/demo"
+#: ``--localization`` names (``mapf_envs.sim.localization.LOCALIZATIONS`` and the alias
+#: "lps"), spelled out so the CLI starts without importing the simulator
+LOCALIZATION_CHOICES = ("lps", "lps-statistical", "perfect", "loco-tdoa2", "loco-tdoa3",
+                        "loco-twr", "lighthouse", "mocap")  # fmt: skip
 
 
 def _bench_common(p: argparse.ArgumentParser, physics: str, out: str, runs: int) -> None:
@@ -151,8 +155,7 @@ def _bench_common(p: argparse.ArgumentParser, physics: str, out: str, runs: int)
     p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
     p.add_argument(
         "--localization",
-        choices=("lps", "lps-statistical", "perfect", "loco-tdoa2", "loco-tdoa3", "loco-twr",
-                 "lighthouse", "mocap"),
+        choices=LOCALIZATION_CHOICES,
         default="lps",
         help="positioning: the statistical Loco model (lps = lps-statistical, the "
         "default), perfect, or the onboard EKF over loco-tdoa2/3, loco-twr, lighthouse, "
