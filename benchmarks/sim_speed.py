@@ -22,6 +22,10 @@ go_to moves), it prints:
   at 10 drones) and to ``floor+read``;
 * ``numpy``: ``Fleet(physics="numpy")`` (one fused numba kernel per ``step()``; target
   >= 100x real time at 10 drones);
+* ``localization``: 10 drones, numpy, the statistical model (``"lps"``) beside the
+  firmware's EKF over Loco (``"loco-tdoa3"``, ``"loco-tdoa2"``, ``"loco-twr"``), in wall-clock
+  and CPU time (process time; robust on a shared machine; target >= 50x for the Loco EKF).
+  ``--localization`` prints only these lines;
 * many worlds: ``Fleet(physics="numpy", n_worlds=100)`` with 10 drones each, in
   drone-steps per second, serial and with ``prange`` over worlds (target >= 1 M/s).
 
@@ -112,19 +116,27 @@ def raw_floor(n: int, seconds: float, read: bool) -> tuple[float, float, float]:
 
 
 def fleet_rtf(
-    n: int, physics: str, seconds: float, n_worlds: int = 1, parallel: bool | None = None
+    n: int,
+    physics: str,
+    seconds: float,
+    n_worlds: int = 1,
+    parallel: bool | None = None,
+    localization: str = "lps",
+    cpu: bool = False,
 ) -> float:
-    """Real-time factor of a hovering fleet flying small go_to moves (all effects, LPS)."""
-    fleet = Fleet(n_drones=n, physics=physics, rate_hz=RATE_HZ, localization="lps", seed=0,
-                  hovering=True, n_worlds=n_worlds, parallel=parallel)  # fmt: skip
+    """Real-time factor of a hovering fleet flying small go_to moves (all effects, LPS or
+    ``localization``): simulated s per wall-clock s, or per s of process CPU time if ``cpu``."""
+    fleet = Fleet(n_drones=n, physics=physics, rate_hz=RATE_HZ, localization=localization,
+                  seed=0, hovering=True, n_worlds=n_worlds, parallel=parallel)  # fmt: skip
     fleet.step(0.02)  # warm up (compiles on the first run of a process)
     start = fleet.truth().pos
     fleet.send({i: GoTo(*(start[i] + [0.2, 0.1, 0.1]), 0.0, duration=1.0) for i in range(n)})
-    t0 = time.perf_counter()
+    clock = time.process_time if cpu else time.perf_counter
+    t0 = clock()
     chunk = 0.1  # step() in 100 ms pieces, as an env at 10 Hz would
     for _ in range(max(1, int(round(seconds / chunk)))):
         fleet.step(chunk)
-    elapsed = time.perf_counter() - t0
+    elapsed = clock() - t0
     crashed = int(fleet.status().crashed.sum())
     fleet.close()
     if crashed:
@@ -167,17 +179,46 @@ def best_median(repeat: int, fn, *args, **kw) -> tuple[float, float]:
     return max(values), statistics.median(values)
 
 
+LOCALIZATION_LINES = ("lps", "loco-tdoa3", "loco-tdoa2", "loco-twr")
+"""the localizations of the ``localization`` lines (10 drones, numpy)"""
+
+
+def localization_lines(repeat: int, seconds: float) -> None:
+    """Print the real-time factor of 10 numpy drones per localization, wall and CPU."""
+    for loc in LOCALIZATION_LINES:
+        fleet_rtf(10, "numpy", 0.1, localization=loc)  # compile outside the timing
+    print(f"localization, 10 drones, numpy, {seconds:.1f} s flights, best of {repeat} [median]:")
+    figures = {}
+    for loc in LOCALIZATION_LINES:
+        wall, wall_med = best_median(repeat, fleet_rtf, 10, "numpy", seconds, localization=loc)
+        cpu, cpu_med = best_median(
+            repeat, fleet_rtf, 10, "numpy", seconds, localization=loc, cpu=True
+        )
+        figures[loc] = cpu
+        what = "statistical model" if loc == "lps" else "firmware EKF"
+        print(f"  {loc:<11} ({what:<17}) {wall:>6.0f}x [{wall_med:.0f}x] wall, "
+              f"{cpu:>6.0f}x [{cpu_med:.0f}x] cpu")  # fmt: skip
+    worst = min(v for k, v in figures.items() if k.startswith("loco-"))
+    verdict = "met" if worst >= 50 else "NOT met"
+    print(f"  Loco EKF >= 50x real time (CPU, slowest mode): {worst:.0f}x ({verdict})")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short runs (about 15 s in all)")
     ap.add_argument("--repeat", type=int, default=None, help="runs per figure (default 3, 2)")
     ap.add_argument("--compile", action="store_true", help="cold-cache compile time only")
+    ap.add_argument("--localization", action="store_true", help="the localization lines only")
     args = ap.parse_args()
     if args.compile:
         cold_compile()
         return
     repeat = args.repeat or (2 if args.quick else 3)
     sim_s = 0.4 if args.quick else 1.0
+    if args.localization:
+        print(f"load average at start: {', '.join(f'{x:.1f}' for x in _load())}")
+        localization_lines(repeat, sim_s * 5)
+        return
     counts = (1, 4, 10, 32)
     print(f"load average at start: {', '.join(f'{x:.1f}' for x in _load())}")
     print(f"real-time factor at {RATE_HZ:.0f} Hz, all effects on, LPS, firmware emulation; "
@@ -207,6 +248,7 @@ def main() -> None:
           f"{sim_s:.1f} s the bodies moved up to "
           + ", ".join(f"{m * 1000:.0f} mm / {math.degrees(t):.2f} deg ({n})" for n, m, t in motion)
           + " (drones)")  # fmt: skip
+    localization_lines(repeat, sim_s * 5)
     worlds, per = (20, 10) if args.quick else (100, 10)
     seconds = 0.2 if args.quick else 0.5
     rates = {}
