@@ -9,7 +9,7 @@ import pytest
 
 from mapf_envs.sim.localization import Estimator, kalman
 from mapf_envs.sim.localization.anchors import corner_anchors, floor_anchors
-from mapf_envs.sim.localization.imu import ImuConfig, imu_windows, window_means
+from mapf_envs.sim.localization.imu import ImuConfig, ImuNoise, Motion, imu_windows, window_means
 from mapf_envs.sim.localization.lighthouse import (
     SENSOR_POSITIONS,
     LighthouseConfig,
@@ -272,7 +272,8 @@ def test_compiled_imu_windows_match_the_reference():
     acc, gyro = np.empty((3, m, 3)), np.empty((3, m, 3))
     cfg = ImuConfig()
     sa, sg = cfg.acc_noise_std / math.sqrt(10), cfg.gyro_noise_std / math.sqrt(10)
-    imu_windows(vel_t, q_t, om_t, vel, q, om, r, rows, 10, ab, gb, normals, sa, sg, acc, gyro)
+    imu_windows(Motion(vel_t, q_t, om_t), Motion(vel, q, om), r, rows, 10,
+                ImuNoise(ab, gb, normals, sa, sg), acc, gyro)  # fmt: skip
 
     def row(tail, smp, i):
         return tail[i] if i < n_tail else smp[(i - n_tail) // r]

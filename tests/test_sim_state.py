@@ -15,13 +15,9 @@ from mapf_envs.sim import firmware as fwm
 
 MAX_PARAMETERS = 12
 """Most parameters a compiled function under mapf_envs/sim/ may take (issue 12)."""
-NOT_YET_ON_RECORDS = {
-    "mapf_envs.sim.localization.estimator.run_ticks": 39,
-    "mapf_envs.sim.localization.imu.imu_windows": 16,
-}
-"""Kernels of the localization package (another branch's files) that still pass their
-state as positional arrays, with today's counts: they may shrink, never grow; new
-kernels get no entry."""
+NOT_YET_ON_RECORDS: dict[str, int] = {}
+"""Kernels that still pass their state as positional arrays, with their counts (they may
+shrink, never grow; new kernels get no entry). Empty: every kernel is on records."""
 
 
 def _sim_kernels() -> dict[str, CPUDispatcher]:

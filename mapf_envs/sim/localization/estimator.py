@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -26,7 +27,7 @@ from planners.jitcache import njit
 
 from . import kalman
 from .anchors import check_anchors, corner_anchors
-from .imu import ImuConfig, draw_biases, imu_windows, roll_tail
+from .imu import ImuConfig, ImuNoise, Motion, draw_biases, imu_windows, roll_tail
 from .lighthouse import (
     SENSOR_POSITIONS,
     LighthouseConfig,
@@ -59,67 +60,102 @@ CHUNK_MS = 1000
 random stream does not depend on how the caller cuts time into blocks)."""
 
 
-@njit(cache=True)
-def run_ticks(
-    S,
-    q,
-    R,
-    P,
-    upd,
-    of,
-    last_pred,
-    proc,
-    flying,
-    q_init,
-    t_start,
-    n_ms,
-    pred_tick,
-    acc,
-    gyro,
-    ev_tick,
-    ev_m,
-    ev_kind,
-    ev_i0,
-    ev_i1,
-    ev_val,
-    ev_std,
-    anchors,
-    bs_pos,
-    bs_rot,
-    sensors,
-    out_pos,
-    out_vel,
-    n_acc,
-    pos_s,
-    r,
-    true_anchors,
-    n_per_world,
-    multipath,
-    mp_amp,
-    quat_s,
-    bs_true_pos,
-    bs_true_rot,
-    lh_geom,
-):
-    """Run ``n_ms`` kalman task ticks for all M instances (the loop of ``kalmanTask``).
+class Filters(NamedTuple):
+    """The filter state of M instances (typed record of arrays, updated in place):
+    ``S`` (M, 9) the firmware's state (position m, body velocity m/s, attitude error rad),
+    ``q`` (M, 4) attitude (w, x, y, z), ``R`` (M, 3, 3) body -> world, ``P`` (M, 9, 9)
+    covariance, ``upd`` (M,) uint8 "updated since finalize", ``of`` (M, 3) the TDoA outlier
+    filters, ``last_pred`` (M,) ms of the previous predict, ``q_init`` (M, 4) the attitude
+    reversion target, ``n_fused`` (M,) fused measurements, ``flying`` (M,) uint8 the
+    firmware's ``quadIsFlying`` for the current block."""
 
-    Tick ``j`` is at ``t_start + j`` ms; ``flying`` (M,) uint8 the firmware's
-    ``quadIsFlying`` per instance. ``pred_tick`` (P,) ascending ticks with a predict,
-    ``acc``/``gyro`` (P, M, 3) its IMU means (m/s^2, rad/s); ``last_pred`` (M,) ms of the
-    previous predict (updated). Events (``ev_*``, sorted by tick; see
-    :mod:`.measurements`) use ``anchors`` (K, 3) m, base stations ``bs_pos`` (L, 3) m and
-    ``bs_rot`` (L, 3, 3), deck ``sensors`` (4, 3) m. Scheduled Loco events (kinds
-    ``TDOA_ERR``/``DISTANCE_ERR``) get their true part here, at their tick, from the truth
-    samples ``pos_s`` (K, M, 3) m (sample ``j // r`` holds tick ``j``) and the anchors'
-    true positions ``true_anchors`` (B, K, 3) m (instance ``m`` is in world
-    ``m // n_per_world``), plus each anchor's multipath delay there (``multipath`` (B, K, F,
-    4), ``mp_amp`` m: :func:`.loco.multipath_delay`). Writes the estimate after each tick
-    to ``out_pos``/``out_vel`` (n_ms, M, 3) (world frame, m and m/s); ``n_acc`` (M,)
-    counts fused measurements. Scheduled sweeps (``SWEEP_ERR``) are measured from the true
-    pose (``quat_s`` (K, M, 4) (x, y, z, w)) against the base stations' true poses
-    ``bs_true_pos`` (B, L, 3), ``bs_true_rot`` (B, L, 3, 3), with ``lh_geom`` = (field of
-    view horizontal, vertical (rad), occlusion radius (m)) (:func:`.lighthouse.sweep_visible`)
-    and fused against the calibrated ``bs_pos``/``bs_rot``."""
+    S: np.ndarray
+    q: np.ndarray
+    R: np.ndarray
+    P: np.ndarray
+    upd: np.ndarray
+    of: np.ndarray
+    last_pred: np.ndarray
+    q_init: np.ndarray
+    n_fused: np.ndarray
+    flying: np.ndarray
+
+
+class Installation(NamedTuple):
+    """What stays fixed from one reset to the next (typed record): the anchors as
+    surveyed ``anchors`` (K, 3) m and as they stand ``true_anchors`` (B, K, 3) m, each
+    anchor's multipath field ``multipath`` (B, K, F, 4) with amplitude ``mp_amp`` m
+    (:func:`.loco.multipath_delay`); ``n_per_world`` drones per world (instance ``m`` is in
+    world ``m // n_per_world``); the base stations as calibrated ``bs_pos`` (L, 3) m,
+    ``bs_rot`` (L, 3, 3) and as they stand ``bs_true_pos`` (B, L, 3), ``bs_true_rot``
+    (B, L, 3, 3); the deck's ``sensors`` (4, 3) m; ``lh_geom`` (3,) = Lighthouse field of
+    view horizontal, vertical (rad), occlusion radius (m); ``proc`` (7,) process noise."""
+
+    anchors: np.ndarray
+    true_anchors: np.ndarray
+    multipath: np.ndarray
+    mp_amp: float
+    n_per_world: int
+    bs_pos: np.ndarray
+    bs_rot: np.ndarray
+    bs_true_pos: np.ndarray
+    bs_true_rot: np.ndarray
+    sensors: np.ndarray
+    lh_geom: np.ndarray
+    proc: np.ndarray
+
+
+class Block(NamedTuple):
+    """One block of ticks (typed record): ``n_ms`` ticks from ``t_start`` ms, the truth
+    samples ``pos_s`` (K, M, 3) m and ``quat_s`` (K, M, 4) (x, y, z, w) each held ``r`` ms
+    (sample ``j // r`` holds tick ``j``), the predicts at ticks ``pred_tick`` (P,)
+    (ascending) with their IMU means ``acc``/``gyro`` (P, M, 3) (m/s^2, rad/s), and the
+    outputs ``out_pos``/``out_vel`` (n_ms, M, 3), world frame, m and m/s."""
+
+    t_start: int
+    n_ms: int
+    r: int
+    pred_tick: np.ndarray
+    acc: np.ndarray
+    gyro: np.ndarray
+    pos_s: np.ndarray
+    quat_s: np.ndarray
+    out_pos: np.ndarray
+    out_vel: np.ndarray
+
+
+@njit(cache=True)
+def run_ticks(filt, inst, blk, ev):
+    """Run ``blk.n_ms`` kalman task ticks for all M instances (the loop of ``kalmanTask``)
+    on the filters ``filt`` (:class:`Filters`, updated), installation ``inst``
+    (:class:`Installation`), block ``blk`` (:class:`Block`) and measurements ``ev``
+    (:class:`.measurements.Events`, sorted by tick).
+
+    Tick ``j`` is at ``t_start + j`` ms; a predict runs at each ``pred_tick`` with its IMU
+    means. Events use the surveyed anchors, the calibrated base stations and the deck's
+    sensors. Scheduled Loco events (kinds ``TDOA_ERR``/``DISTANCE_ERR``) get their true
+    part here, at their tick, from the truth sample and the anchors' true positions, plus
+    each anchor's multipath delay there. Scheduled sweeps (``SWEEP_ERR``) are measured from
+    the true pose against the base stations' true poses (visibility:
+    :func:`.lighthouse.sweep_visible`) and fused against the calibrated ones. Writes the
+    estimate after each tick to ``blk.out_pos``/``blk.out_vel``; ``filt.n_fused`` counts
+    fused measurements."""
+    S, q, R, P, upd, of = filt.S, filt.q, filt.R, filt.P, filt.upd, filt.of
+    last_pred, q_init, n_acc, flying = filt.last_pred, filt.q_init, filt.n_fused, filt.flying
+    anchors, true_anchors, multipath, mp_amp = (
+        inst.anchors, inst.true_anchors, inst.multipath, inst.mp_amp
+    )  # fmt: skip
+    n_per_world, sensors, lh_geom, proc = inst.n_per_world, inst.sensors, inst.lh_geom, inst.proc
+    bs_pos, bs_rot, bs_true_pos, bs_true_rot = (
+        inst.bs_pos, inst.bs_rot, inst.bs_true_pos, inst.bs_true_rot
+    )  # fmt: skip
+    t_start, n_ms, r, pred_tick, acc, gyro = (
+        blk.t_start, blk.n_ms, blk.r, blk.pred_tick, blk.acc, blk.gyro
+    )  # fmt: skip
+    pos_s, quat_s, out_pos, out_vel = blk.pos_s, blk.quat_s, blk.out_pos, blk.out_vel
+    ev_tick, ev_m, ev_kind, ev_i0, ev_i1, ev_val, ev_std = (
+        ev.tick, ev.m, ev.kind, ev.i0, ev.i1, ev.val, ev.std
+    )  # fmt: skip
     m_count = S.shape[0]
     work = np.empty(kalman.WORK)
     e = 0
@@ -415,6 +451,7 @@ class Estimator:
                 self._no_field,
                 0.0,
             )
+        self._inst = None  # the Installation record, built at the first advance
         self._drawn_to = 0  # ms: schedule and IMU noise drawn for ticks <= this
         self._sched = Events.empty()
         self._imu_n = np.zeros((0, 2, m, 3))
@@ -453,7 +490,7 @@ class Estimator:
         if self._drawn_to >= t_last:
             return
         keep = self._sched.tick > self.t_ms
-        parts = [Events(*(getattr(self._sched, f)[keep] for f in Events.__dataclass_fields__))]
+        parts = [Events(*(a[keep] for a in self._sched))]
         drop = max(0, self.t_ms // PREDICT_MS + 1 - self._imu_row0)
         imu = [self._imu_n[drop:]]
         self._imu_row0 += drop
@@ -511,13 +548,13 @@ class Estimator:
         gyro = np.empty((tp.size, m, 3))
         if tp.size:
             n_avg = max(1, int(round(PREDICT_MS / 1000.0 * self.imu.sample_hz)))
-            imu_windows(
-                self._vel, self._quat, self._omega, arrs[1], arrs[2], arrs[3], r, rows,
-                PREDICT_MS, self.acc_bias, self.gyro_bias,
-                self._imu_n[tp // PREDICT_MS - self._imu_row0],
-                self.imu.acc_noise_std / math.sqrt(n_avg),
-                self.imu.gyro_noise_std / math.sqrt(n_avg), acc, gyro,
-            )  # fmt: skip
+            noise = ImuNoise(self.acc_bias, self.gyro_bias,
+                             self._imu_n[tp // PREDICT_MS - self._imu_row0],
+                             self.imu.acc_noise_std / math.sqrt(n_avg),
+                             self.imu.gyro_noise_std / math.sqrt(n_avg))  # fmt: skip
+            imu_windows(Motion(self._vel, self._quat, self._omega),
+                        Motion(arrs[1], arrs[2], arrs[3]), r, rows, PREDICT_MS, noise, acc,
+                        gyro)  # fmt: skip
             self._gyro_last = gyro[-1]
         if self.system != "mocap":
             lo = np.searchsorted(self._sched.tick, t_start, "left")
@@ -534,47 +571,12 @@ class Estimator:
             ev = mocap_events(self.mocap, t_start, hist, self.rng, qhist)
         out_pos = np.empty((n_ms, m, 3))
         out_vel = np.empty((n_ms, m, 3))
-        run_ticks(
-            self.S,
-            self.q,
-            self.R,
-            self.P,
-            self.upd,
-            self.of,
-            self.last_pred,
-            self.proc,
-            flying_m,
-            self.q_init,
-            t_start,
-            n_ms,
-            (tp - t_start).astype(np.int64),
-            acc,
-            gyro,
-            ev.tick,
-            ev.m,
-            ev.kind,
-            ev.i0,
-            ev.i1,
-            ev.val,
-            ev.std,
-            self.anchors,
-            self.bs_pos,
-            self.bs_rot,
-            SENSOR_POSITIONS,
-            out_pos,
-            out_vel,
-            self.n_fused,
-            arrs[0],
-            r,
-            self._true_anchors,
-            self.n_drones,
-            self._multipath,
-            self._mp_amp,
-            arrs[2],
-            self.bs_true_pos,
-            self.bs_true_rot,
-            self._lh_geom,
-        )
+        flying_m = np.ascontiguousarray(flying_m, np.uint8)
+        filt = Filters(self.S, self.q, self.R, self.P, self.upd, self.of, self.last_pred,
+                       self.q_init, self.n_fused, flying_m)  # fmt: skip
+        blk = Block(t_start, n_ms, r, (tp - t_start).astype(np.int64), acc, gyro, arrs[0],
+                    arrs[2], out_pos, out_vel)  # fmt: skip
+        run_ticks(filt, self._installation(), blk, ev)
         self._pos = roll_tail(self._pos, arrs[0], r, n_ms)
         self._vel = roll_tail(self._vel, arrs[1], r, n_ms)
         self._quat = roll_tail(self._quat, arrs[2], r, n_ms)
@@ -584,6 +586,16 @@ class Estimator:
         return EstimateBlock(
             out_pos[r - 1 :: r], out_vel[r - 1 :: r], quat_out, self._gyro_last.copy()
         )
+
+    def _installation(self) -> Installation:
+        """The :class:`Installation` record of the current reset (built once per reset)."""
+        if self._inst is None:
+            self._inst = Installation(
+                self.anchors, self._true_anchors, self._multipath, float(self._mp_amp),
+                int(self.n_drones), self.bs_pos, self.bs_rot, self.bs_true_pos,
+                self.bs_true_rot, SENSOR_POSITIONS, self._lh_geom, self.proc,
+            )  # fmt: skip
+        return self._inst
 
     def estimate(self) -> EstimateBlock:
         """The current estimate as one sample: ``pos``/``vel`` (1, M, 3) m, m/s world,

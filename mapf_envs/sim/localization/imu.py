@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -123,30 +124,38 @@ def _row(tail, samples, row, n_tail, r):
     return samples[(row - n_tail) // r]
 
 
+class Motion(NamedTuple):
+    """Truth rows of M drones (typed record): ``vel`` (T, M, 3) m/s world frame, ``quat``
+    (T, M, 4) (x, y, z, w) body -> world, ``omega`` (T, M, 3) rad/s body frame."""
+
+    vel: np.ndarray
+    quat: np.ndarray
+    omega: np.ndarray
+
+
+class ImuNoise(NamedTuple):
+    """The IMU errors of a block (typed record): constant ``acc_bias`` (M, 3) m/s^2 and
+    ``gyro_bias`` (M, 3) rad/s, ``normals`` (P, 2, M, 3) standard normals (accelerometer,
+    gyro) scaled by ``acc_scale`` m/s^2 and ``gyro_scale`` rad/s (the std of a window mean)."""
+
+    acc_bias: np.ndarray
+    gyro_bias: np.ndarray
+    normals: np.ndarray
+    acc_scale: float
+    gyro_scale: float
+
+
 @njit(cache=True)
-def imu_windows(
-    vel_tail,
-    quat_tail,
-    omega_tail,
-    vel,
-    quat,
-    omega,
-    r,
-    rows,
-    window_ms,
-    acc_bias,
-    gyro_bias,
-    normals,
-    acc_scale,
-    gyro_scale,
-    acc_out,
-    gyro_out,
-):
-    """Compiled :func:`window_means` for the predicts ending at 1 ms rows ``rows`` (P,):
-    truth rows are the tails (L, M, .) of the previous block then the physics samples
-    (K, M, .) each held ``r`` ms. ``normals`` (P, 2, M, 3) standard normals (accelerometer,
-    gyro), scaled by ``acc_scale``/``gyro_scale`` (the per-mean std). Writes ``acc_out`` and
-    ``gyro_out`` (P, M, 3): m/s^2 body specific force, rad/s."""
+def imu_windows(tail, samples, r, rows, window_ms, noise, acc_out, gyro_out):
+    """Compiled :func:`window_means` for the predicts ending at 1 ms rows ``rows`` (P,) of
+    ``window_ms`` ms each: truth rows are ``tail`` (:class:`Motion`, L rows: the previous
+    block's last L ms) then ``samples`` (:class:`Motion`, K physics samples) each held ``r``
+    ms; errors from ``noise`` (:class:`ImuNoise`). Writes ``acc_out`` and ``gyro_out``
+    (P, M, 3): m/s^2 body specific force, rad/s."""
+    vel_tail, quat_tail, omega_tail = tail.vel, tail.quat, tail.omega
+    vel, quat, omega = samples.vel, samples.quat, samples.omega
+    acc_bias, gyro_bias, normals = noise.acc_bias, noise.gyro_bias, noise.normals
+    acc_scale, gyro_scale = noise.acc_scale, noise.gyro_scale
     n_tail = vel_tail.shape[0]
     m_count = vel.shape[1]
     w = window_ms / 1000.0

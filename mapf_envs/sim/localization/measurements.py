@@ -7,7 +7,7 @@ which the firmware would dequeue them; :mod:`.estimator` replays them through th
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -34,12 +34,12 @@ noise (rad), ``val[1]`` = the plane tilt (rad); visibility and the true angle ar
 by the estimator at the tick."""
 
 
-@dataclass(frozen=True)
-class Events:
+class Events(NamedTuple):
     """Measurements of a block, sorted by ``tick`` (ms since the block start): ``m`` the
     filter instance (drone ``m % N`` of world ``m // N``), ``kind`` (module constants),
     ``i0``/``i1`` anchor or base-station/sensor indices, ``val`` (E, 3) the measured values
-    and ``std`` (E,) the noise std the *filter* assumes (the firmware's figure)."""
+    and ``std`` (E,) the noise std the *filter* assumes (the firmware's figure). A typed
+    record (a named tuple of arrays) that the compiled estimator takes as one argument."""
 
     tick: np.ndarray
     m: np.ndarray
