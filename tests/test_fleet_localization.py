@@ -111,3 +111,18 @@ def test_env_takes_the_localization_names() -> None:
     env.close()
     with pytest.raises(ValueError, match="localization"):
         mapf_envs.parallel_env(scenario="arena-1", physics="numpy", localization="gps")
+
+
+def test_the_cli_bench_and_simulated_link_take_the_names() -> None:
+    """``mapf-envs bench --localization``, the benchmark's validation and ``real``'s
+    simulated world list the same names as the Fleet."""
+    from controllers import bench
+    from mapf_envs.cli import LOCALIZATION_CHOICES
+    from real.simworld import SimWorld, WorldConfig
+
+    assert set(LOCALIZATION_CHOICES) == set(NAMES) == set(bench.LOCALIZATION)
+    world = SimWorld(WorldConfig(n_drones=1, localization="mocap"))
+    try:
+        assert world.fleet.localization == "mocap" and world.fleet.estimators
+    finally:
+        world.close()
