@@ -66,7 +66,24 @@ def test_hover_error_through_the_fleet_is_in_the_systems_band(name: str) -> None
         rms = float(np.sqrt(np.mean(np.square(errs))))
         lo, hi = BANDS[name]
         assert lo <= rms <= hi, f"{name}: hover RMS {rms:.4f} m outside [{lo}, {hi}]"
-        assert np.abs(fleet.truth().pos - start).max() < 0.3  # flew on it, stayed put
+        moved = np.abs(fleet.truth().pos - start).max()
+        assert moved < 0.3  # held position on the estimate
+        if name.startswith("loco-"):  # the firmware flies on the filter: it wanders with it
+            assert moved > 0.005, f"{name}: the drones did not follow the estimate"
+
+
+def test_reset_localization_restarts_one_worlds_filters() -> None:
+    with Fleet(4, physics="numpy", localization="loco-tdoa3", seed=1, hovering=True,
+               n_worlds=2, parallel=False) as fleet:  # fmt: skip
+        fleet.step(0.5)
+        before = fleet.estimate().pos
+        here = fleet.truth().pos[2:4]
+        fleet.reset_localization(1, here)
+        after = fleet.estimate().pos
+        np.testing.assert_array_equal(after[2:4], here)
+        np.testing.assert_array_equal(after[:2], before[:2])
+        fleet.step(0.2)
+        assert np.abs(fleet.estimate().pos - fleet.truth().pos).max() < 0.3
 
 
 def _fly(n_worlds: int, cuts, name: str = "loco-tdoa3", physics: str = "numpy"):

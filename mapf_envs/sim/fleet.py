@@ -499,6 +499,25 @@ class Fleet:
             self._ekf_quat[sl] = out.quat
             self._ekf_omega[sl] = out.omega
 
+    def reset_localization(self, world: int, pos, yaw=None) -> None:
+        """Restart the onboard filters of world ``world`` (``kalmanCoreInit`` at ``pos``
+        (N, 3) m, yaw ``yaw`` (N,) rad, at rest), e.g. when a vectorised env resets that
+        world; the estimate the firmware reads becomes ``pos`` at rest. Nothing to do
+        without the EKF (``lps-statistical``, ``perfect``)."""
+        if not self.estimators:
+            return
+        if not 0 <= world < self.n_worlds:
+            raise ValueError(f"reset_localization: world must be in [0, {self.n_worlds})")
+        est = self.estimators[world]
+        est.reset_world(0, pos, yaw)
+        per = self.n // self.n_worlds
+        sl = slice(world * per, (world + 1) * per)
+        self._positioning["est"][sl, 0:3] = np.asarray(pos, float).reshape(per, 3)
+        self._positioning["est"][sl, 3:6] = 0.0
+        out = est.estimate()
+        self._ekf_quat[sl] = out.quat
+        self._ekf_omega[sl] = out.omega
+
     def _run_numpy(self, k: int, noise: np.ndarray, trace=None) -> None:
         kernel = run_numpy_block_parallel if self.parallel else run_numpy_block
         kernel(self._sim, k, self.steps, noise, self._trace[:0] if trace is None else trace)
