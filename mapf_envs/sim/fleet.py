@@ -484,7 +484,7 @@ class Fleet:
                                         self.dt, flying=airborne[sl]))  # fmt: skip
             if self.steps % spu == 0:
                 self._write_ekf(outs)
-            self._after_block()
+        self._after_block()
 
     def _write_ekf(self, outs) -> None:
         """The filters' latest estimates (one :class:`EstimateBlock` per world) become the
