@@ -86,9 +86,9 @@ def test_reset_localization_restarts_one_worlds_filters() -> None:
         assert np.abs(fleet.estimate().pos - fleet.truth().pos).max() < 0.3
 
 
-def _fly(n_worlds: int, cuts, name: str = "loco-tdoa3", physics: str = "numpy"):
+def _fly(n_worlds: int, cuts, name="loco-tdoa3", physics="numpy", parallel=False):
     fleet = Fleet(2 * n_worlds, physics=physics, localization=name, seed=5,
-                  n_worlds=n_worlds, parallel=False)  # fmt: skip
+                  n_worlds=n_worlds, parallel=parallel)  # fmt: skip
     fleet.send({i: Takeoff(0.6, 1.0) for i in range(2 * n_worlds)})
     for c in cuts:
         fleet.step(c)
@@ -105,6 +105,9 @@ def test_world_zero_of_a_batch_is_the_one_world_fleet_bit_for_bit() -> None:
     for a, b in zip(one, batch, strict=True):
         np.testing.assert_array_equal(a, b[:2])
     assert not np.array_equal(batch[1][:2], batch[1][2:4])  # worlds draw their own noise
+    threaded = _fly(3, [0.6], parallel=True)  # prange over worlds: the same bits
+    for a, b in zip(batch, threaded, strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_cutting_time_differently_changes_nothing() -> None:
