@@ -29,6 +29,14 @@ downwash, not about position error; a plan that lets drones pass closer above ea
 other changes the errors themselves. Hence :func:`replan_check`: re-plan the scenario
 with the recommended cylinder (the scenario's own CCBS planning), validate the plan with
 :func:`planners.validate`, and optionally fly it to see whether the bodies stay apart.
+
+When the recommended cylinder cannot hold the task (two starts or two goals closer than
+2 r horizontally while less than h apart vertically: the drones would begin or end
+inside each other's zones), that is a finding, not a failure: the check reports the
+spacing the starts and goals would need (2 r), fits the largest cylinder they allow
+(:func:`largest_feasible_shape`: r = half the closest such pair's horizontal distance,
+rounded down), says how many of the flown samples that smaller cylinder's error budget
+leaves outside (the risk it keeps, :func:`share_outside`), and re-plans and flies that.
 """
 
 from __future__ import annotations
@@ -197,10 +205,10 @@ def calibrate(
 def load_sweep_logs(rows: Iterable[Mapping], log_dir: str | Path) -> dict[str, list[FlightLog]]:
     """{controller: flight logs} of a sweep's CSV rows, read from its ``log_dir``
     (controllers in registry order)."""
-    from controllers.bench import _controller_rank, log_path
+    from controllers.bench import controller_rank, log_path
 
     runs = sorted({(r["controller"], r["scenario"], int(r["seed"])) for r in rows},
-                  key=lambda k: (_controller_rank(k[0]), k[1], k[2]))  # fmt: skip
+                  key=lambda k: (controller_rank(k[0]), k[1], k[2]))  # fmt: skip
     out: dict[str, list[FlightLog]] = {}
     for c, sc, seed in runs:
         out.setdefault(c, []).append(FlightLog.load(log_path(log_dir, c, sc, seed)))
@@ -233,6 +241,10 @@ class ReplanCheck:
     min_body_gap: float = math.nan
     """m"""
     max_error_true: float = math.nan
+    requested: Shape | None = None
+    """the cylinder asked for, when ``shape`` is the largest the task allows instead"""
+    outside: float = math.nan
+    """share of the calibration flights' samples beyond ``shape``'s error budget"""
 
 
 def with_shape(scenario: Scenario, shape: Shape, suffix: str = "cal") -> Scenario:
@@ -256,6 +268,38 @@ def endpoint_overlap(scenario: Scenario) -> str:
     return ""
 
 
+def largest_feasible_shape(scenario: Scenario, shape: Shape, round_to: float = 0.01) -> Shape:
+    """The largest cylinder of ``shape``'s height, no wider than ``shape``, whose starts
+    and goals do not overlap (:func:`endpoint_overlap`): the radius is half the smallest
+    horizontal distance (m) of a pair of starts or of goals less than the height apart
+    vertically, rounded down to ``round_to`` m (strictly below the half distance)."""
+    r = shape.radius
+    for pos in (scenario.start_positions(), scenario.goal_positions()):
+        i, j = np.triu_indices(len(pos), 1)
+        dxy = np.hypot(*(pos[i, :2] - pos[j, :2]).T)
+        dz = np.abs(pos[i, 2] - pos[j, 2])
+        close = dxy[dz < shape.height]
+        if close.size:
+            r = min(r, float(close.min()) / 2.0)
+    if r < shape.radius and round_to > 0.0:
+        r = math.floor(r / round_to - 1e-9) * round_to
+    return Shape(radius=round(max(r, 0.0), 9), height=shape.height)
+
+
+def share_outside(logs: Iterable[FlightLog], shape: Shape, body: Shape | None = None) -> float:
+    """Share of the flights' alive samples whose true-position error leaves the error
+    budget of ``shape`` (E_xy > r - r_b or E_z > (h - h_b) / 2): the risk a cylinder
+    keeps for these flights."""
+    body = body or crazyflie_body()
+    outside = total = 0
+    for log in logs:
+        exy, ez = position_errors(log)
+        outside += int(np.count_nonzero((exy > shape.radius - body.radius)
+                                        | (ez > 0.5 * (shape.height - body.height))))  # fmt: skip
+        total += exy.size
+    return outside / total if total else math.nan
+
+
 def replan_check(
     scenario: str | Scenario,
     shape: Shape,
@@ -267,13 +311,19 @@ def replan_check(
     physics: str = "numpy",
     localization: str = "lps",
     jobs: int | None = None,
+    fit: bool = True,
+    logs: Sequence[FlightLog] = (),
 ) -> ReplanCheck:
     """Re-plan ``scenario`` with ``shape`` (CCBS through
     :func:`mapf_envs.scenarios.plan_scenario`; ``config`` a CCBSConfig, default 10 s
-    limit; a task whose starts or goals overlap is reported infeasible without
-    search), validate it (:func:`planners.validate` on the scenario's grid with the new
+    limit), validate it (:func:`planners.validate` on the scenario's grid with the new
     shapes), and if ``controller`` and ``runs`` > 0 fly it ``runs`` times (seeds from
-    ``seed``) and report collisions, crashes and the closest body gap."""
+    ``seed``) and report collisions, crashes and the closest body gap.
+
+    A ``shape`` the starts or goals cannot hold (module docstring) is reported with the
+    spacing it needs; with ``fit`` the largest cylinder they allow is planned and flown
+    instead (``requested`` keeps ``shape``), and ``logs`` (the calibration's flights)
+    give the share of their samples its smaller budget leaves outside (``outside``)."""
     import planners
     from mapf_envs.scenarios import PlanningError, plan_scenario
     from planners.ccbs import CCBSConfig
@@ -281,22 +331,41 @@ def replan_check(
     base = get_scenario(scenario)
     config = config or CCBSConfig(time_limit=10.0)
     original = plan_scenario(base, config)
-    sc = with_shape(base, shape, label or "cal")
     nan = math.nan
+    requested, finding = None, ""
+    clash = endpoint_overlap(with_shape(base, shape, label or "cal"))
+    if clash:
+        need = (f"r = {shape.radius:.2f} m needs starts and goals {2 * shape.radius:.2f} m "
+                f"apart horizontally (or {shape.height:.2f} m vertically); {clash}")  # fmt: skip
+        fitted = largest_feasible_shape(base, shape)
+        body = crazyflie_body()
+        if not fit or fitted.radius <= body.radius:
+            return ReplanCheck(label=label, scenario=base.name, shape=shape, solved=False,
+                               message=f"cannot hold: {need}", valid=False, makespan=nan,
+                               sum_of_costs=nan, original_makespan=float(original.makespan),
+                               original_sum_of_costs=float(
+                                   original.meta.get("sum_of_costs", nan)))  # fmt: skip
+        requested, shape = shape, fitted
+        risk = share_outside(logs, fitted, body) if logs else nan
+        finding = (f"{need}; the largest these starts allow is r = {fitted.radius:.2f} m"
+                   + (f", which leaves {risk:.1%} of the flown samples outside its budget"
+                      if logs else "") + "; re-planned with that")  # fmt: skip
+    sc = with_shape(base, shape, label or "cal")
     common = dict(label=label, scenario=base.name, shape=shape,
                   original_makespan=float(original.makespan),
-                  original_sum_of_costs=float(original.meta.get("sum_of_costs", nan)))  # fmt: skip
-    clash = endpoint_overlap(sc)
-    if clash:
-        return ReplanCheck(solved=False, message=f"infeasible: {clash}", valid=False,
-                           makespan=nan, sum_of_costs=nan, **common)  # fmt: skip
+                  original_sum_of_costs=float(original.meta.get("sum_of_costs", nan)),
+                  requested=requested,
+                  outside=share_outside(logs, shape) if logs else nan)  # fmt: skip
     try:
         plan = plan_scenario(sc, config)
     except (PlanningError, ValueError) as err:
-        return ReplanCheck(solved=False, message=str(err), valid=False, makespan=nan,
+        msg = f"{finding}; but no plan: {err}" if finding else str(err)
+        return ReplanCheck(solved=False, message=msg, valid=False, makespan=nan,
                            sum_of_costs=nan, **common)  # fmt: skip
     report = planners.validate(plan, sc.grid)
     msg = "valid" if report.ok else f"invalid: {report.first.message}"
+    if finding:
+        msg = f"{finding} ({msg})"
     check = ReplanCheck(solved=True, message=msg, valid=report.ok,
                         makespan=float(plan.makespan),
                         sum_of_costs=float(plan.meta.get("sum_of_costs", nan)),
@@ -351,17 +420,23 @@ def calibration_markdown(cals: Sequence[Calibration], checks: Sequence[ReplanChe
     if checks:
         lines += [
             "",
-            "Re-planned with the recommended cylinder (CCBS), validated, flown:",
+            "Re-planned with the recommended cylinder (CCBS), validated, flown; where the "
+            "starts cannot hold it, with the largest cylinder they allow (the finding says "
+            "what the recommended one would need):",
             "",
-            "| cylinder of | r x h (m) | plan | makespan (s) | SOC (s) | flown | collisions |"
-            " min sep / r_p | min body gap (m) | max error true (m) |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "| cylinder of | r x h (m) | outside its budget | plan | makespan (s) | SOC (s) |"
+            " flown | collisions | min sep / r_p | min body gap (m) | max error true (m) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for k in checks:
             flown = f"{k.flights} x {k.controller}" if k.flights else "-"
             fl = k.flights > 0
+            size = f"{k.shape.radius:.2f} x {k.shape.height:.2f}"
+            if k.requested is not None:
+                size += f" (asked {k.requested.radius:.2f} x {k.requested.height:.2f})"
+            out = f"{k.outside:.1%}" if math.isfinite(k.outside) else "-"
             lines.append(
-                f"| {k.label} | {k.shape.radius:.2f} x {k.shape.height:.2f} | {k.message} | "
+                f"| {k.label} | {size} | {out} | {k.message} | "
                 f"{k.makespan:.2f} (was {k.original_makespan:.2f}) | "
                 f"{k.sum_of_costs:.2f} (was {k.original_sum_of_costs:.2f}) | {flown} | "
                 f"{k.collisions if fl else '-'} | "
@@ -373,18 +448,26 @@ def calibration_markdown(cals: Sequence[Calibration], checks: Sequence[ReplanChe
 
 
 def plot_calibration(
-    logs: Mapping[str, Sequence[FlightLog]], cals: Sequence[Calibration], path: str | Path
+    logs: Mapping[str, Sequence[FlightLog]],
+    cals: Sequence[Calibration],
+    path: str | Path,
+    title: str | None = None,
 ) -> Path:
     """PNG: the empirical distribution (CDF) of the horizontal and vertical true-position
     errors (m) per label of ``logs``, with the current cylinder's error budget (dashed)
-    and each recommendation's E (dotted, = its max error)."""
+    and each recommendation's E (dotted, = its max error); every line is in the legend of
+    its panel. ``title`` (e.g. the scenario and runs) heads the figure."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     from mapf_envs.render import COLORS
 
-    fig = Figure(figsize=(10, 4), dpi=100)
+    fig = Figure(figsize=(11, 4.5), dpi=100)
     FigureCanvasAgg(fig)
+    fig.suptitle(
+        (f"{title}: " if title else "") + "protection-zone calibration, true-position errors",
+        fontsize=11,
+    )
     axes = [fig.add_subplot(1, 2, k + 1) for k in range(2)]
     by_label = {c.label: c for c in cals}
     for n, (label, group) in enumerate(logs.items()):
@@ -392,20 +475,24 @@ def plot_calibration(
         color = COLORS[n % len(COLORS)]
         for k, ax in enumerate(axes):
             e = np.sort(np.concatenate([x[k] for x in errs]))
-            ax.plot(e, np.arange(1, len(e) + 1) / len(e), color=color, label=label)
+            ax.plot(e, np.arange(1, len(e) + 1) / len(e), color=color,
+                    label=f"{label} ({len(group)} flights)")  # fmt: skip
             c = by_label.get(label)
             if c is not None:
-                ax.axvline(c.e_xy_max if k == 0 else c.e_z_max, color=color, ls=":", lw=0.8)
+                emax = c.e_xy_max if k == 0 else c.e_z_max
+                ax.axvline(emax, color=color, ls=":", lw=0.8,
+                           label=f"{label} max {emax:.2f} m")  # fmt: skip
     if cals and cals[0].current is not None:
         b, cur = cals[0].body, cals[0].current
         for ax, budget in zip(axes, (cur.radius - b.radius, 0.5 * (cur.height - b.height))):
-            ax.axvline(budget, color="k", ls="--", lw=1, label="current budget")
+            ax.axvline(budget, color="k", ls="--", lw=1,
+                       label=f"current budget {budget:.2f} m")  # fmt: skip
     axes[0].set_xlabel("horizontal error |p_xy - plan_xy| (m)")
     axes[1].set_xlabel("vertical error |p_z - plan_z| (m)")
     for ax in axes:
         ax.set_ylabel("share of samples")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8, loc="lower right")
+        ax.legend(fontsize=7, loc="lower right")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()

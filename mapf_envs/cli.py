@@ -168,14 +168,35 @@ def _bench_common(p: argparse.ArgumentParser, physics: str, out: str, runs: int)
         const="auto",
         metavar="ADDRESS",
         help="run on Ray: an existing cluster ('auto', the default when given "
-        "without a value), 'local' (start one), or a cluster address",
+        "without a value, or a cluster address: your explicit choice), or 'local' (a "
+        "private instance for this sweep: token-authenticated, no dashboard)",
     )
     p.add_argument(
+        "--ray-dashboard",
+        action="store_true",
+        help="with --ray local: also start Ray's dashboard (on 127.0.0.1 only)",
+    )
+    keep = p.add_mutually_exclusive_group()
+    keep.add_argument(
         "--resume",
         action="store_true",
-        help="keep the runs already in OUT/bench.csv and fly only the missing ones",
+        help="keep the runs already in OUT/bench.csv (repairing a torn last line) and fly "
+        "only the missing ones",
+    )
+    keep.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the results already in OUT/bench.csv (without --resume or "
+        "--overwrite, existing results are an error)",
     )
     p.add_argument("--out", "-o", default=out, help=f"output directory (default {out})")
+    p.add_argument(
+        "--figures",
+        choices=("first", "all", "none"),
+        default="first",
+        help="the paper's figures of the first run (seed) of each controller and scenario "
+        "(default), of every run, or none",
+    )
     p.add_argument(
         "--check-runs",
         type=int,
@@ -187,11 +208,6 @@ def _bench_common(p: argparse.ArgumentParser, physics: str, out: str, runs: int)
 @subcommand("bench", "fly controllers on scenarios for many seeds; CSV, table, figures")
 def _bench_args(p: argparse.ArgumentParser) -> None:
     _bench_common(p, "numpy", "runs/bench", DEMO_RUNS)
-    p.add_argument(
-        "--figures",
-        action="store_true",
-        help="write the paper's figures of the first run of each controller",
-    )
     p.add_argument(
         "--calibrate",
         action="store_true",
@@ -209,29 +225,43 @@ def _bench_args(p: argparse.ArgumentParser) -> None:
 )
 def _demo_args(p: argparse.ArgumentParser) -> None:
     _bench_common(p, DEMO_PHYSICS, DEMO_OUT, DEMO_RUNS)
-    p.set_defaults(run=_bench_run, figures=True, calibrate=True)
+    p.set_defaults(run=_bench_run, calibrate=True)
+
+
+def _controller_names(text: str | None) -> list[str]:
+    """The names of ``--controllers`` (default: the paper's methods and ours); ValueError
+    for an empty list or an unknown name."""
+    import controllers
+
+    if text is None:
+        return [c for c in (*controllers.PAPER_METHODS, *controllers.OUR_METHODS)
+                if c in controllers.CONTROLLERS]  # fmt: skip
+    names = [c.strip() for c in text.split(",") if c.strip()]
+    known = ", ".join(controllers.CONTROLLERS)
+    if not names:
+        raise ValueError(f"--controllers {text!r} names no controller; known: {known}")
+    unknown = [c for c in names if c not in controllers.CONTROLLERS]
+    if unknown:
+        raise ValueError(f"--controllers: unknown {', '.join(unknown)}; known: {known}")
+    return names
 
 
 def _bench_run(a: argparse.Namespace) -> int:
     from pathlib import Path
 
-    import controllers
     from controllers import bench
+    from controllers.bench.storage import check_writable
 
     t0 = time.perf_counter()
-    if a.controllers:
-        names = [c.strip() for c in a.controllers.split(",") if c.strip()]
-    else:
-        names = [c for c in (*controllers.PAPER_METHODS, *controllers.OUR_METHODS)
-                 if c in controllers.CONTROLLERS]  # fmt: skip
-    unknown = [c for c in names if c not in controllers.CONTROLLERS]
-    if unknown:
-        known = ", ".join(controllers.CONTROLLERS)
-        raise ValueError(f"unknown controllers {unknown}; known: {known}")
+    names = _controller_names(a.controllers)
     scenarios = a.scenario or ["arena-1"]
+    bench.make_specs(names, scenarios, a.runs, a.seed, a.physics, a.localization)  # checks
+    if a.ray_dashboard and a.ray != "local":
+        raise ValueError("--ray-dashboard goes with --ray local (a cluster has its own)")
     out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
     csv_path, log_dir = out / "bench.csv", out / "logs"
+    for p in (csv_path, out / "summary.md", log_dir / "x.npz", out / "figures" / "x.png"):
+        check_writable(p)
     executor = "ray" if a.ray else "local"
     print(f"bench: {len(names)} controllers ({', '.join(names)}) x {len(scenarios)} "
           f"scenarios x {a.runs} runs, {a.physics} physics, {a.localization} localization, "
@@ -239,25 +269,33 @@ def _bench_run(a: argparse.Namespace) -> int:
     res = bench.sweep(
         names, scenarios, a.runs, csv_path, seed=a.seed, physics=a.physics,
         localization=a.localization, jobs=a.jobs, executor=executor, ray_address=a.ray,
-        resume=a.resume, log_dir=log_dir,
+        ray_dashboard=a.ray_dashboard, resume=a.resume, overwrite=a.overwrite,
+        log_dir=log_dir,
     )  # fmt: skip
     for spec, msg in res.errors:
         print(f"error: run {spec.key} failed: {msg}", file=sys.stderr)
     table = bench.summary_markdown(bench.summarize(res.rows))
-    print(f"\nflew {res.flown} runs, resumed {res.skipped}, in {res.wall_time:.1f} s\n")
+    repaired = f" (repaired {res.repaired} damaged lines of {csv_path})" if res.repaired else ""
+    print(f"\nflew {res.flown} runs, resumed {res.skipped}, in {res.wall_time:.1f} s{repaired}\n")
     print(table)
     print(f"\n{bench.AGGREGATION_NOTE}")
-    parts = [f"# mapf-envs {a.command}\n", f"`{' '.join(sys.argv)}`\n", table, "",
+    parts = [f"# mapf-envs {a.command}\n", f"`{_command_line(a)}`\n", table, "",
              bench.AGGREGATION_NOTE, ""]  # fmt: skip
     written = [csv_path, log_dir]
-    first = {(r["controller"], r["scenario"]): int(r["seed"]) for r in reversed(res.rows)}
-    if a.figures and first:
+    runs = sorted({(r["controller"], r["scenario"], int(r["seed"])) for r in res.rows},
+                  key=lambda k: (bench.controller_rank(k[0]), k[1], k[2]))  # fmt: skip
+    if a.figures == "first":
+        first: dict = {}
+        for c, sc, seed in runs:
+            first.setdefault((c, sc), seed)
+        runs = [(c, sc, seed) for (c, sc), seed in first.items()]
+    if a.figures != "none" and runs:
         fig_dir = out / "figures"
         try:
-            for (c, sc), seed in first.items():
+            for c, sc, seed in runs:
                 log = bench.FlightLog.load(bench.log_path(log_dir, c, sc, seed))
                 stem = f"{c}_{sc}_{seed}" if len(scenarios) > 1 else f"{c}_{seed}"
-                bench.figures(log, fig_dir, stem)
+                bench.write_figures(log, fig_dir, stem, title=f"{c} on {sc}, run {seed}")
             written.append(fig_dir)
         except ImportError as err:
             print(f"warning: no figures ({err})", file=sys.stderr)
@@ -272,6 +310,12 @@ def _bench_run(a: argparse.Namespace) -> int:
     return 1 if res.errors else 0
 
 
+def _command_line(a: argparse.Namespace) -> str:
+    """The command as typed, as ``mapf-envs ...`` (not the interpreter's or the script's
+    path: summary files carry no machine paths)."""
+    return " ".join(["mapf-envs", *getattr(a, "argv", [a.command])])
+
+
 def _calibration(a: argparse.Namespace, rows: list, log_dir, scenarios: list) -> str:
     """Calibrate per controller and pooled; re-plan each controller's cylinder, fly it."""
     from pathlib import Path
@@ -282,15 +326,18 @@ def _calibration(a: argparse.Namespace, rows: list, log_dir, scenarios: list) ->
     cals = [cal.calibrate(v, label=c) for c, v in logs.items()]
     if len(cals) > 1:
         cals.append(cal.calibrate([g for v in logs.values() for g in v], label="all"))
+    pooled = [g for v in logs.values() for g in v]
     checks = []
     for c in cals:
         fly_with = c.label if c.label in logs else None
         checks.append(cal.replan_check(
             scenarios[0], c.recommended, label=c.label, controller=fly_with,
             runs=a.check_runs, seed=1000, physics=a.physics, localization=a.localization,
-            jobs=a.jobs,
+            jobs=a.jobs, logs=logs[c.label] if c.label in logs else pooled,
         ))  # fmt: skip
-    fig = cal.plot_calibration(logs, cals, Path(a.out) / "figures" / "calibration.png")
+    runs = f"{a.runs} run{'s' if a.runs != 1 else ''} each"
+    fig = cal.plot_calibration(logs, cals, Path(a.out) / "figures" / "calibration.png",
+                               title=f"{', '.join(scenarios)}, {runs}")  # fmt: skip
     return cal.calibration_markdown(cals, checks) + f"\n\nError distributions: {fig}"
 
 
@@ -428,15 +475,44 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: what ``main`` turns into one line on stderr: bad input (ValueError, including the
+#: planner's and the config readers' errors), files (OSError: missing, unwritable, a
+#: directory; ConnectionError too), missing extras (ImportError), a run that cannot go
+#: on (RuntimeError, e.g. no Ray cluster or a planning failure)
+USER_ERRORS = (ValueError, OSError, ImportError, RuntimeError)
+
+#: set to 1 to see the Python traceback instead of the one-line error
+TRACEBACK_ENV = "MAPF_ENVS_TRACEBACK"
+
+
+def error_line(err: BaseException) -> str:
+    """One line for a user: what went wrong and the file, field or value it names."""
+    if isinstance(err, OSError) and err.filename is not None and err.strerror:
+        return f"{err.filename}: {err.strerror}"
+    text = str(err).strip() or type(err).__name__
+    first, *rest = text.splitlines()
+    return first + (" ..." if rest else "")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the CLI on ``argv`` (default sys.argv); returns the exit code (2 on a ValueError or
-    FileNotFoundError)."""
+    """Run the CLI on ``argv`` (default sys.argv); returns the exit code: 0 done, 1 a run or
+    a plan failed, 2 bad input (one line on stderr naming the file, field or value; no
+    traceback unless MAPF_ENVS_TRACEBACK=1), 130 interrupted."""
+    import os
+
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
+    args.argv = argv
     try:
         return int(args.run(args) or 0)
-    except (ValueError, FileNotFoundError) as e:
-        print(f"error: {e}", file=sys.stderr)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except USER_ERRORS as e:
+        if os.environ.get(TRACEBACK_ENV, "") not in ("", "0"):
+            raise
+        print(f"error: {error_line(e)}", file=sys.stderr)
         return 2
 
 

@@ -91,26 +91,27 @@ def test_sweep_csv_one_row_per_run_and_agent_and_resume(tmp_path):
     assert sorted({r["seed"] for r in rows2}) == [0, 1, 2]
     assert _numbers(rows2[:6]) == _numbers(rows)  # the finished runs were kept as they were
     assert len(res2.rows) == 9
-    # without resume the CSV starts over
-    bench.sweep(["bll"], ["arena-1"], runs=1, out=out, jobs=1, env_options=SHORT, progress=False)
+    # overwrite starts the CSV over
+    bench.sweep(["bll"], ["arena-1"], runs=1, out=out, jobs=1, env_options=SHORT, progress=False,
+                overwrite=True)  # fmt: skip
     assert len(bench.read_csv(out)) == 3
 
 
 def test_interrupted_sweep_keeps_finished_runs(tmp_path, monkeypatch):
     out = tmp_path / "bench.csv"
-    real = bench.run_spec
+    real = bench.specs.run_spec
 
     def interrupt_second(spec):
         if spec.seed == 1:
             raise KeyboardInterrupt
         return real(spec)
 
-    monkeypatch.setattr(bench, "run_spec", interrupt_second)
+    monkeypatch.setattr(bench.specs, "run_spec", interrupt_second)
     with pytest.raises(KeyboardInterrupt):
         bench.sweep(["bll"], ["arena-1"], runs=3, out=out, jobs=1, env_options=SHORT,
                     progress=False)  # fmt: skip
     assert {r["seed"] for r in bench.read_csv(out)} == {0}  # run 0 was flushed
-    monkeypatch.setattr(bench, "run_spec", real)
+    monkeypatch.setattr(bench.specs, "run_spec", real)
     res = bench.sweep(["bll"], ["arena-1"], runs=3, out=out, jobs=1, env_options=SHORT,
                       resume=True, progress=False)  # fmt: skip
     assert res.skipped == 1 and res.flown == 2 and len(bench.read_csv(out)) == 9
@@ -213,8 +214,27 @@ def test_body_gap_by_hand():
 
 
 def test_replan_check_reports_infeasible_and_valid():
-    bad = cal.replan_check("arena-1", Shape(0.47, 0.4), label="big")
+    bad = cal.replan_check("arena-1", Shape(0.47, 0.4), label="big", fit=False)
     assert not bad.solved and "overlap" in bad.message
+    assert "needs starts and goals 0.94 m apart" in bad.message
+
+
+def test_a_cylinder_the_starts_cannot_hold_is_a_finding_flown_at_the_largest_they_allow():
+    # arena-1's closest starts are hypot(0.5, 0.5) = 0.707 m apart at one height
+    assert cal.largest_feasible_shape(cal.get_scenario("arena-1"), Shape(0.62, 0.7)) == Shape(
+        0.35, 0.7
+    )
+    log = _calibration_log()  # horizontal errors up to 0.1 m, vertical 0.05 m
+    k = cal.replan_check("arena-1", Shape(0.62, 0.7), label="big", logs=[log])
+    assert k.requested == Shape(0.62, 0.7) and k.shape == Shape(0.35, 0.7)
+    assert k.solved and k.valid and math.isfinite(k.makespan)
+    assert "needs starts and goals 1.24 m apart" in k.message
+    assert "largest these starts allow is r = 0.35 m" in k.message
+    assert k.outside == 0.0  # budget 0.35 - 0.06 m holds every sample of the log
+    text = cal.calibration_markdown([cal.calibrate([log])], [k])
+    assert "0.35 x 0.70 (asked 0.62 x 0.70)" in text and "nan" not in text.split("Re-planned")[1]
+    # budget 0.12 - 0.06 = 0.06 m: exceeded by the 0.1 and 0.07 m samples of agent 0
+    assert cal.share_outside([log], Shape(0.12, 0.7)) == pytest.approx(2 / 12)
     ok = cal.replan_check("arena-1", Shape(0.2, 0.75), label="same")
     assert ok.solved and ok.valid and ok.makespan == pytest.approx(ok.original_makespan)
 
@@ -232,7 +252,7 @@ def test_cli_bench_tiny_sweep(tmp_path, capsys):
 
     out = tmp_path / "b"
     rc = main(["bench", "--scenario", "arena-1", "--controllers", "bhl,bll", "--runs", "2",
-               "--physics", "numpy", "--jobs", "1", "--out", str(out), "--figures"])  # fmt: skip
+               "--physics", "numpy", "--jobs", "1", "--out", str(out)])  # fmt: skip
     assert rc == 0
     text = capsys.readouterr().out
     assert "| bhl |" in text and "| bll |" in text
@@ -265,3 +285,216 @@ def test_sweep_takes_a_controller_class(tmp_path):
     assert not res.errors
     assert {r["controller"] for r in res.rows} == {"hold"}
     assert "| hold |" in bench.summary_markdown(bench.summarize(res.rows))
+
+
+# ------------------------------------------------------------------------------ never lose data
+def _fake_run_spec(spec):
+    """A run without flying: rows that depend only on the spec (as real runs do), with a
+    params column that needs CSV quoting."""
+    agents = spec.agents
+    rows = []
+    for i, a in enumerate(agents):
+        r = {k: 0.0 for k in bench.CSV_FIELDS}
+        r.update(controller=spec.controller_name, scenario=spec.scenario_name,
+                 seed=int(spec.seed), agent=a, physics=spec.physics,
+                 localization=spec.localization, max_error=spec.seed / 7 + i / 3,
+                 avg_error=math.pi * (i + 1) / (spec.seed + 3), success=i % 2 == 0,
+                 crashed=False, crash_reason="", crash_time=math.nan, commands=10 * i + 1,
+                 wall_time=0.123, params='{"gain": 1.5, "name": "a,b"}')  # fmt: skip
+        rows.append(r)
+    from mapf_envs.scenarios import get_scenario
+
+    sc = get_scenario(spec.scenario)
+    starts = sc.start_positions()
+    wps = tuple(np.array([[0.0, *p], [1.0, *p]]) for p in starts)
+    t = np.array([0.0, 0.5, 1.0])
+    est = np.repeat(starts[None], len(t), axis=0)
+    log = FlightLog(times=t, est_pos=est, plan=Plan(agents, wps, sc.shapes), true_pos=est)
+    return bench.RunResult(spec, rows, log, None, {})
+
+
+def _sorted_numbers(rows):
+    return sorted(map(str, _numbers(rows)))
+
+
+@pytest.fixture
+def fake_runs(monkeypatch):
+    monkeypatch.setattr(bench.specs, "run_spec", _fake_run_spec)
+
+
+SWEEP = dict(controllers=["bll", "vll"], scenarios=["arena-1"], runs=2, jobs=1, progress=False)
+
+
+def test_a_sweep_killed_at_any_byte_resumes_to_the_same_rows(tmp_path, fake_runs):
+    full = tmp_path / "full.csv"
+    ref = bench.sweep(out=full, **SWEEP)
+    data = full.read_bytes()
+    assert ref.flown == 4 and len(ref.rows) == 12 and data.endswith(b"\n")
+    newlines = [i for i, b in enumerate(data) if b == ord("\n")]
+    offsets = set(range(0, len(data) + 1, 7)) | {
+        k for n in newlines for k in range(n - 2, n + 3) if 0 <= k <= len(data)
+    }
+    cut = tmp_path / "cut.csv"
+    for k in sorted(offsets):
+        cut.write_bytes(data[:k])
+        res = bench.sweep(out=cut, resume=True, **SWEEP)
+        assert not res.errors
+        assert _sorted_numbers(res.rows) == _sorted_numbers(ref.rows), k
+        assert _sorted_numbers(bench.read_csv(cut)) == _sorted_numbers(ref.rows), k
+        text = cut.read_bytes()
+        assert text.endswith(b"\n") and text.count(b"\n") == 13, k  # header + 12 rows
+        assert res.flown <= 4
+
+
+def test_resume_flies_again_only_a_run_cut_off_mid_write(tmp_path, fake_runs):
+    out = tmp_path / "b.csv"
+    bench.sweep(out=out, **SWEEP)
+    lines = out.read_bytes().split(b"\n")
+    # drop the middle agent row of the second run: that run alone is incomplete
+    assert b"bll,arena-1,1,cf_1" in lines[5]
+    out.write_bytes(b"\n".join(lines[:5] + lines[6:]))
+    res = bench.sweep(out=out, resume=True, **SWEEP)
+    assert res.flown == 1 and res.skipped == 3
+    rows = bench.read_csv(out)
+    assert len(rows) == 12 and rows[-1]["agent"] == "cf_1" and rows[-1]["seed"] == 1
+
+
+def test_the_reader_skips_a_torn_line_and_the_sink_never_glues_onto_it(tmp_path, fake_runs):
+    out = tmp_path / "b.csv"
+    bench.sweep(out=out, **SWEEP)
+    data = out.read_bytes()
+    out.write_bytes(data[: len(data) - 40])  # the last row cut mid-value
+    assert len(bench.read_csv(out)) == 11  # no crash, the torn row left out
+    sink = bench.storage.CsvSink(out, append=True)
+    sink.write([_fake_run_spec(bench.RunSpec("bhl", "arena-1", 9)).rows[0]])
+    sink.close()
+    rows = bench.read_csv(out)
+    assert len(rows) == 12 and rows[-1]["controller"] == "bhl"
+    assert all(len(r) == len(bench.CSV_FIELDS) for r in rows)
+
+
+def test_existing_results_are_never_replaced_without_overwrite(tmp_path, fake_runs):
+    out = tmp_path / "b.csv"
+    bench.sweep(out=out, **SWEEP)
+    before = out.read_bytes()
+    with pytest.raises(ValueError, match="--overwrite"):
+        bench.sweep(out=out, **SWEEP)
+    assert out.read_bytes() == before
+    res = bench.sweep(out=out, overwrite=True, **{**SWEEP, "runs": 1})
+    assert res.flown == 2 and len(bench.read_csv(out)) == 6
+
+
+@pytest.mark.parametrize("bad", [dict(controllers=["bll", "bl"]), dict(scenarios=["arena-9"])])
+def test_a_typo_truncates_nothing(tmp_path, fake_runs, bad):
+    out = tmp_path / "b.csv"
+    bench.sweep(out=out, **SWEEP)
+    before = out.read_bytes()
+    for kw in (dict(overwrite=True), dict(resume=True), {}):
+        with pytest.raises(ValueError, match="unknown"):
+            bench.sweep(out=out, **{**SWEEP, **bad, **kw})
+        assert out.read_bytes() == before
+
+
+# ------------------------------------------------------------------------------ CLI errors
+def _cli_error(capsys, argv):
+    from mapf_envs.cli import main
+
+    rc = main(argv)
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    lines = [x for x in err.splitlines() if x.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in err, err
+    return lines[0]
+
+
+def test_cli_bench_bad_input_is_one_line(tmp_path, capsys):
+    assert "names no controller" in _cli_error(capsys, ["bench", "--controllers", ","])
+    assert "unknown bl" in _cli_error(capsys, ["bench", "--controllers", "bll,bl"])
+    assert "arena-9" in _cli_error(capsys, ["bench", "--scenario", "arena-9"])
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    line = _cli_error(capsys, ["bench", "--controllers", "bll", "--out", str(blocker / "d")])
+    assert str(blocker) in line and "not a directory" in line.lower()
+    line = _cli_error(capsys, ["bench", "--ray-dashboard", "--controllers", "bll"])
+    assert "--ray local" in line
+
+
+def test_cli_bench_keeps_existing_results(tmp_path, capsys, fake_runs):
+    from mapf_envs.cli import main
+
+    out = tmp_path / "b"
+    argv = ["bench", "--controllers", "bll", "--runs", "1", "--jobs", "1", "--out", str(out),
+            "--figures", "none"]  # fmt: skip
+    assert main(argv) == 0
+    capsys.readouterr()
+    before = (out / "bench.csv").read_bytes()
+    assert "--overwrite" in _cli_error(capsys, argv)
+    assert (out / "bench.csv").read_bytes() == before
+    assert main([*argv, "--resume"]) == 0 and "flew 0 runs, resumed 1" in capsys.readouterr().out
+    assert main([*argv, "--overwrite"]) == 0 and "flew 1 runs" in capsys.readouterr().out
+    assert "mapf-envs bench --controllers bll" in (out / "summary.md").read_text()
+
+
+def test_ray_auto_without_a_cluster_is_one_line(monkeypatch, capsys, tmp_path):
+    import sys
+    import types
+
+    def init(**kw):
+        raise ConnectionError("Could not find any running Ray instance. Please specify ...")
+
+    fake = types.SimpleNamespace(is_initialized=lambda: False, init=init)
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    line = _cli_error(capsys, ["bench", "--controllers", "bll", "--runs", "1", "--ray",
+                               "--out", str(tmp_path / "b")])  # fmt: skip
+    assert "no Ray cluster at 'auto'" in line and "--ray local" in line
+    assert not (tmp_path / "b").exists()
+
+
+def test_ray_local_is_private_and_remote_is_explicit():
+    from controllers.bench import executors
+
+    kw = executors.ray_init_kwargs("local", 2)
+    assert kw["include_dashboard"] is False and "address" not in kw
+    assert executors.ray_init_kwargs("local", 2, dashboard=True)["dashboard_host"] == "127.0.0.1"
+    assert executors.ray_init_kwargs("auto", 2)["address"] == "auto"
+    import os
+
+    before = dict(os.environ)
+    with executors._private_ray_token():
+        token = os.environ["RAY_AUTH_TOKEN_PATH"]
+        assert os.environ["RAY_AUTH_MODE"] == "token"
+        assert os.stat(token).st_mode & 0o077 == 0 and len(open(token).read()) == 64
+    assert dict(os.environ) == before and not os.path.exists(token)
+
+
+def test_a_script_without_main_guard_sweeps_in_parallel(tmp_path):
+    """The README's snippet as a script: a controller class of its own, no ``__main__``
+    guard, worker processes. Workers must not re-run the script (BrokenProcessPool and a
+    header-only CSV before); the script's own class flies in the parent."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "mine.py"
+    script.write_text(
+        "import numpy as np\n"
+        "from controllers import Controller\n"
+        "from controllers.bench import sweep\n"
+        "class Hold(Controller):\n"
+        "    action_type = 'position'\n"
+        "    name = 'hold'\n"
+        "    def act(self, obs, t):\n"
+        "        return np.array([*self.plan.position(self.index, t), 0.0])\n"
+        f"r = sweep([Hold, 'bll'], ['arena-1'], runs=1, out='b.csv', jobs=2, progress=False,\n"
+        f"          env_options={SHORT!r})\n"
+        "print('FLOWN', r.flown, len(r.errors))\n"
+    )
+    import os
+    from pathlib import Path
+
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    p = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True,
+                       text=True, timeout=600, env=env)  # fmt: skip
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout.count("FLOWN") == 1 and "FLOWN 2 0" in p.stdout
+    rows = bench.read_csv(tmp_path / "b.csv")
+    assert sorted({r["controller"] for r in rows}) == ["bll", "hold"] and len(rows) == 6
