@@ -145,22 +145,3 @@ def save_video(frames, path: str | Path, fps: float = 10.0) -> Path:
         raise ValueError(f"save_video: unknown video format {path.suffix!r}; use .gif or .mp4")
     return path
 
-
-def record_episode(env, policy=None, path: str | Path | None = None, every: int = 5,
-                   seed: int | None = 0) -> list[np.ndarray]:  # fmt: skip
-    """Run one episode of a parallel env with ``render_mode='rgb_array'`` (``policy``:
-    callable(env) -> actions, default the plan follower), render every ``every`` steps,
-    and save a video to ``path`` if given. Returns the frames."""
-    u = env.unwrapped
-    env.reset(seed=seed)
-    frames = [env.render()]
-    n = 0
-    while env.agents:
-        actions = policy(env) if policy is not None else u.reference_actions()
-        env.step(actions)
-        n += 1
-        if n % every == 0:
-            frames.append(env.render())
-    if path is not None:
-        save_video(frames, path, fps=u.control_hz / every)
-    return frames
