@@ -144,4 +144,3 @@ def save_video(frames, path: str | Path, fps: float = 10.0) -> Path:
     else:
         raise ValueError(f"save_video: unknown video format {path.suffix!r}; use .gif or .mp4")
     return path
-

@@ -1,4 +1,13 @@
-"""Shared test fixtures: where the benchmark data lives (``../shared/data`` beside the repo)."""
+"""Shared test fixtures and the ``slow`` marker.
+
+Where the benchmark data lives: ``../shared/data`` beside the repo.
+
+The quick loop is ``python -m pytest -q -n 2 -m "not slow"``; CI (``.ci/run``) runs
+everything (``python -m pytest -q -n 2``). The long tests are marked here, in one list of
+test ids (a prefix of the node id, so a whole file or every parameter of a test), rather
+than in each file: notebooks, flights in real time through the simulated cflib link,
+training, and the README run in a clean checkout.
+"""
 
 from __future__ import annotations
 
@@ -9,9 +18,42 @@ import pytest
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 CCBS_DATA = DATA / "ccbs"
 
+#: node-id prefixes of the long tests (``-m "not slow"`` leaves them out)
+SLOW = (
+    "tests/test_notebooks.py::test_notebook_runs_in_quick_mode_and_plots",
+    "tests/test_real_flights.py::",
+    "tests/test_rl.py::test_train_a_few_thousand_steps_and_fly_the_policy",
+    "tests/test_rl.py::test_worker_processes_concatenate_their_slots",
+    "tests/test_env_flight.py::test_sb3_ppo_on_single_agent_env",
+    "tests/test_env_flight.py::test_sb3_ppo_through_supersuit",
+    "tests/test_bench.py::test_sweep_on_local_ray_matches_local",
+    "tests/test_readme.py::test_readme_block",
+)
+
+
+def _node_id(item: pytest.Item) -> str:
+    """The node id relative to the repository root (``tests/test_x.py::test_y[p]``),
+    whatever directory pytest was started from."""
+    root = Path(__file__).resolve().parent.parent
+    path = Path(str(item.path)).resolve()
+    try:
+        rel = path.relative_to(root).as_posix()
+    except ValueError:
+        rel = path.as_posix()
+    return rel + "::" + item.nodeid.split("::", 1)[1] if "::" in item.nodeid else rel
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark the tests of :data:`SLOW` with ``slow``."""
+    for item in items:
+        nid = _node_id(item)
+        if any(nid.startswith(p) for p in SLOW):
+            item.add_marker(pytest.mark.slow)
+
 
 @pytest.fixture
 def ccbs_data() -> Path:
+    """The reference CCBS data directory (skips, naming the path, when it is missing)."""
     if not CCBS_DATA.is_dir():
         pytest.skip(f"benchmark data not found at {CCBS_DATA} (the repo's sibling shared/data)")
     return CCBS_DATA

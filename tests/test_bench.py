@@ -498,3 +498,19 @@ def test_a_script_without_main_guard_sweeps_in_parallel(tmp_path):
     assert p.stdout.count("FLOWN") == 1 and "FLOWN 2 0" in p.stdout
     rows = bench.read_csv(tmp_path / "b.csv")
     assert sorted({r["controller"] for r in rows}) == ["bll", "hold"] and len(rows) == 6
+
+
+def test_the_cli_reaches_up_only_inside_its_subcommands():
+    """The import-linter contract exempts mapf_envs.cli; this keeps the exemption to
+    imports inside functions (module-level imports of controllers or real would load
+    them for every command)."""
+    import ast
+    from pathlib import Path
+
+    import mapf_envs.cli
+
+    tree = ast.parse(Path(mapf_envs.cli.__file__).read_text())
+    top = [n for n in tree.body if isinstance(n, ast.Import | ast.ImportFrom)]
+    names = [a.name for n in top if isinstance(n, ast.Import) for a in n.names]
+    names += [n.module or "" for n in top if isinstance(n, ast.ImportFrom)]
+    assert names and not [m for m in names if m.split(".")[0] in ("controllers", "real")]
