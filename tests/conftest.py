@@ -27,6 +27,7 @@ SLOW = (
     "tests/test_env_flight.py::test_sb3_ppo_on_single_agent_env",
     "tests/test_env_flight.py::test_sb3_ppo_through_supersuit",
     "tests/test_bench.py::test_sweep_on_local_ray_matches_local",
+    "tests/test_bench.py::test_local_ray_listens_on_loopback_only_and_wants_the_token",
     "tests/test_readme.py::test_readme_block",
 )
 

@@ -142,6 +142,41 @@ def test_sweep_on_local_ray_matches_local():
     assert _numbers(on_ray.rows) == _numbers(local.rows)
 
 
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="Ray is not installed "
+                    "(optional extra: pip install 'mapf-envs[ray]')")  # fmt: skip
+def test_local_ray_listens_on_loopback_only_and_wants_the_token():
+    """--ray local: every listening socket of the instance (this process and the Ray
+    processes it started) is on the loopback interface, and a client without the token
+    is refused."""
+    import ipaddress
+    import os
+    import subprocess
+    import sys
+
+    import psutil
+    import ray
+
+    from controllers.bench import executors
+
+    with executors.local_ray(ray, 1):
+        me = psutil.Process()
+        procs = [me, *me.children(recursive=True)]
+        pids = {p.pid for p in procs}
+        listening = [c.laddr for c in psutil.net_connections("inet")
+                     if c.status == psutil.CONN_LISTEN and c.pid in pids]  # fmt: skip
+        gcs = ray.get_runtime_context().gcs_address
+        env = {k: v for k, v in os.environ.items() if not k.startswith("RAY_AUTH")}
+        code = f"import ray; ray.init(address={gcs!r}); print('CONNECTED')"
+        stranger = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                                  text=True, timeout=120)  # fmt: skip
+    assert len(listening) >= 3  # GCS, raylet, workers...
+    exposed = [a for a in listening
+               if not ipaddress.ip_address(a.ip.removeprefix("::ffff:")).is_loopback]  # fmt: skip
+    assert not exposed, exposed
+    assert gcs.startswith("127.0.0.1:")
+    assert "CONNECTED" not in stranger.stdout and stranger.returncode != 0
+
+
 def test_ray_missing_is_a_clear_error(monkeypatch):
     import builtins
 

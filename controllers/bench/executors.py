@@ -14,12 +14,13 @@ script or notebook itself), which a worker could not import, fly in this process
 the pool flies the others.
 
 ``ray``: ``address`` ``"local"`` (or None) starts a private single-machine instance for
-the sweep: no dashboard unless ``dashboard=True`` (then on 127.0.0.1 only), and token
-authentication with a fresh token readable only by this user, so nothing on the network
-can submit work to it (Ray 2.x's gRPC servers listen on every interface whatever node
-address is given; the token is what keeps them closed). ``"auto"`` or an address
-connects to an existing cluster, the user's explicit choice; no cluster there is a
-one-line RuntimeError.
+the sweep (:func:`local_ray`): every Ray server bound to the loopback interface (Ray
+otherwise resolves even ``127.0.0.1`` to the machine's network address and its gRPC
+servers listen on every interface; its single-machine mode, the default on macOS and
+Windows, keeps them on loopback), no dashboard unless ``dashboard=True`` (then on
+127.0.0.1 only), and token authentication with a fresh token readable only by this user.
+``"auto"`` or an address connects to an existing cluster, the user's explicit choice; no
+cluster there is a one-line RuntimeError.
 """
 
 from __future__ import annotations
@@ -128,9 +129,44 @@ def ray_init_kwargs(address: str | None, jobs: int, dashboard: bool = False) -> 
     return {"address": address, "log_to_driver": False}
 
 
-def _connect_ray(ray, address: str | None, jobs: int, dashboard: bool) -> None:
+@contextlib.contextmanager
+def _loopback_only(ray):
+    """Ray's single-machine mode (``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``): the node
+    address is the loopback address, so every server binds there. The flag is read when
+    Ray is imported, so the imported constant is set too; both are restored after."""
+    key = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+    saved_env = os.environ.get(key)
+    consts = getattr(getattr(ray, "_private", None), "ray_constants", None)
+    saved = getattr(consts, "ENABLE_RAY_CLUSTER", None)
+    os.environ[key] = "0"
+    if saved is not None:
+        consts.ENABLE_RAY_CLUSTER = False
     try:
-        ray.init(**ray_init_kwargs(address, jobs, dashboard))
+        yield
+    finally:
+        if saved is not None:
+            consts.ENABLE_RAY_CLUSTER = saved
+        if saved_env is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = saved_env
+
+
+@contextlib.contextmanager
+def local_ray(ray, jobs: int, dashboard: bool = False):
+    """A private Ray instance for the life of the context (module docstring): loopback
+    only, token-authenticated, ``jobs`` CPUs, the dashboard only if asked."""
+    with _private_ray_token(), _loopback_only(ray):
+        ray.init(**ray_init_kwargs("local", jobs, dashboard))
+        try:
+            yield
+        finally:
+            ray.shutdown()
+
+
+def _connect_ray(ray, address: str) -> None:
+    try:
+        ray.init(**ray_init_kwargs(address, 1))
     except ConnectionError as err:
         raise RuntimeError(
             f"no Ray cluster at {address!r} ({str(err).splitlines()[0][:120]}); start one "
@@ -141,9 +177,9 @@ def _connect_ray(ray, address: str | None, jobs: int, dashboard: bool) -> None:
 def ray_results(
     specs: list[RunSpec], jobs: int, address: str | None, dashboard: bool = False
 ) -> Iterator[Outcome]:
-    """Fly ``specs`` as Ray tasks (module docstring); a local instance is shut down after.
-    Connects (or starts the instance) before returning, so that a missing cluster is an
-    error before anything else happens."""
+    """Fly ``specs`` as Ray tasks (module docstring); an instance or connection this
+    starts is shut down after. Connects (or starts the instance) before returning, so
+    that a missing cluster is an error before anything else happens."""
     try:
         import ray
     except ImportError:
@@ -151,20 +187,20 @@ def ray_results(
             "executor='ray' needs Ray: pip install 'mapf-envs[ray]' (ray[default]>=2.9)"
         ) from None
     stack = contextlib.ExitStack()
-    started = False
     if not ray.is_initialized():
-        if address in (None, "local"):
-            stack.enter_context(_private_ray_token())
         try:
-            _connect_ray(ray, address, jobs, dashboard)
+            if address in (None, "local"):
+                stack.enter_context(local_ray(ray, jobs, dashboard))
+            else:
+                _connect_ray(ray, address)
+                stack.callback(ray.shutdown)
         except BaseException:
             stack.close()
             raise
-        started = True
-    return _ray_outcomes(ray, specs, started, stack)
+    return _ray_outcomes(ray, specs, stack)
 
 
-def _ray_outcomes(ray, specs: list[RunSpec], started: bool, stack) -> Iterator[Outcome]:
+def _ray_outcomes(ray, specs: list[RunSpec], stack: contextlib.ExitStack) -> Iterator[Outcome]:
     with stack:
         remote = ray.remote(num_cpus=1)(run_guarded)
         refs = {remote.remote(s): s for s in specs}
@@ -176,5 +212,3 @@ def _ray_outcomes(ray, specs: list[RunSpec], started: bool, stack) -> Iterator[O
         finally:
             for r in pending:
                 ray.cancel(r, force=True)
-            if started:
-                ray.shutdown()
