@@ -549,3 +549,37 @@ def test_the_cli_reaches_up_only_inside_its_subcommands():
     names = [a.name for n in top if isinstance(n, ast.Import) for a in n.names]
     names += [n.module or "" for n in top if isinstance(n, ast.ImportFrom)]
     assert names and not [m for m in names if m.split(".")[0] in ("controllers", "real")]
+
+
+def test_ctrl_c_during_a_parallel_sweep_is_one_line_and_keeps_the_rows(tmp_path):
+    """SIGINT to the whole process group of ``mapf-envs bench -j 2`` (what Ctrl-C does)
+    once the first run is in the CSV: exit 130, "interrupted", no worker tracebacks, and
+    the CSV holds only complete runs."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    out = tmp_path / "b"
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    p = subprocess.Popen(
+        [sys.executable, "-m", "mapf_envs.cli", "bench", "--controllers", "bll", "--runs", "8",
+         "--jobs", "2", "--out", str(out), "--figures", "none"],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,
+    )  # fmt: skip
+    csv_path = out / "bench.csv"
+    deadline = time.monotonic() + 600
+    while time.monotonic() < deadline and p.poll() is None:
+        if csv_path.exists() and len(bench.read_csv(csv_path)) >= 3:
+            break
+        time.sleep(0.2)
+    assert p.poll() is None, p.communicate()[1][-2000:]
+    os.killpg(p.pid, signal.SIGINT)
+    _, err = p.communicate(timeout=300)
+    assert p.returncode == 130, err[-2000:]
+    assert "Traceback" not in err and "interrupted" in err
+    rows = bench.read_csv(csv_path)
+    assert len(rows) % 3 == 0 and 3 <= len(rows) < 24
