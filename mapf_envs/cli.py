@@ -169,7 +169,8 @@ def _bench_common(p: argparse.ArgumentParser, physics: str, out: str, runs: int)
         metavar="ADDRESS",
         help="run on Ray: an existing cluster ('auto', the default when given "
         "without a value, or a cluster address: your explicit choice), or 'local' (a "
-        "private instance for this sweep: token-authenticated, no dashboard)",
+        "private instance for this sweep: loopback only, token-authenticated, no "
+        "dashboard)",
     )
     p.add_argument(
         "--ray-dashboard",
