@@ -417,6 +417,12 @@ def test_existing_results_are_never_replaced_without_overwrite(tmp_path, fake_ru
     assert out.read_bytes() == before
     res = bench.sweep(out=out, overwrite=True, **{**SWEEP, "runs": 1})
     assert res.flown == 2 and len(bench.read_csv(out)) == 6
+    out.write_text("some,other,file\n1,2,3\n")  # not ours: refused, unless replaced explicitly
+    for kw in ({}, {"resume": True}):
+        with pytest.raises(ValueError, match="not a benchmark CSV"):
+            bench.sweep(out=out, **SWEEP, **kw)
+    bench.sweep(out=out, overwrite=True, **SWEEP)
+    assert len(bench.read_csv(out)) == 12
 
 
 @pytest.mark.parametrize("bad", [dict(controllers=["bll", "bl"]), dict(scenarios=["arena-9"])])

@@ -62,9 +62,11 @@ def _existing_rows(csv_path: Path | None, resume: bool, overwrite: bool) -> tupl
     lines the repair dropped; ValueError if results would be replaced without ``overwrite``."""
     if csv_path is None or not csv_path.exists() or csv_path.stat().st_size == 0:
         return [], 0
-    scan = scan_csv(csv_path)
+    if overwrite:
+        return [], 0
+    scan = scan_csv(csv_path)  # a file of another format is a ValueError here
     if not resume:
-        if scan.rows and not overwrite:
+        if scan.rows:
             raise ValueError(
                 f"{csv_path} already holds {len(scan.rows)} result rows: resume to fly only "
                 "the missing runs (--resume), or overwrite them explicitly (--overwrite)"

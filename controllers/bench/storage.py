@@ -93,7 +93,7 @@ def scan_csv(path: str | Path) -> CsvScan:
     if head != _HEADER:
         raise ValueError(
             f"{path}: not a benchmark CSV of this version (header {head[:80]!r}...; expected "
-            f"the columns {_HEADER[:60]}...); give another output or replace it explicitly"
+            f"the columns {_HEADER[:60]}...); give another output, or replace it with --overwrite"
         )
     rows: list[dict] = []
     kept: list[bytes] = []
