@@ -158,6 +158,8 @@ def test_local_ray_listens_on_loopback_only_and_wants_the_token():
 
     from controllers.bench import executors
 
+    with executors.local_ray(ray, 1):  # a first instance, as an earlier sweep
+        pass
     with executors.local_ray(ray, 1):
         me = psutil.Process()
         procs = [me, *me.children(recursive=True)]
@@ -505,7 +507,9 @@ def test_ray_local_is_private_and_remote_is_explicit():
         token = os.environ["RAY_AUTH_TOKEN_PATH"]
         assert os.environ["RAY_AUTH_MODE"] == "token"
         assert os.stat(token).st_mode & 0o077 == 0 and len(open(token).read()) == 64
-    assert dict(os.environ) == before and not os.path.exists(token)
+    assert dict(os.environ) == before
+    with executors._private_ray_token():  # Ray's client keeps one token per process
+        assert os.environ["RAY_AUTH_TOKEN_PATH"] == token
 
 
 def test_a_script_without_main_guard_sweeps_in_parallel(tmp_path):

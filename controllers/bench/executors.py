@@ -95,28 +95,43 @@ def local_results(specs: list[RunSpec], jobs: int) -> Iterator[Outcome]:
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-@contextlib.contextmanager
-def _private_ray_token():
-    """RAY_AUTH_MODE=token with a fresh token file only this user can read, for the life
-    of a local instance (the environment is restored afterwards)."""
-    import secrets
+_TOKEN: list[Path] = []  # this process's token file, made on first use
 
-    saved = {k: os.environ.get(k) for k in ("RAY_AUTH_MODE", "RAY_AUTH_TOKEN_PATH")}
-    with tempfile.TemporaryDirectory(prefix="mapf-envs-ray-") as d:
-        token = Path(d) / "auth_token"
+
+def _token_file() -> Path:
+    """This process's Ray token: a random 64-hex-digit file only this user can read, in a
+    private temporary directory removed at exit. One per process, because Ray's client
+    keeps the first token it read for the life of the process."""
+    if not _TOKEN:
+        import atexit
+        import secrets
+        import shutil
+
+        d = Path(tempfile.mkdtemp(prefix="mapf-envs-ray-"))
+        atexit.register(shutil.rmtree, d, ignore_errors=True)
+        token = d / "auth_token"
         fd = os.open(token, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
         with os.fdopen(fd, "w") as f:
             f.write(secrets.token_hex(32))
-        os.environ["RAY_AUTH_MODE"] = "token"
-        os.environ["RAY_AUTH_TOKEN_PATH"] = str(token)
-        try:
-            yield
-        finally:
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
+        _TOKEN.append(token)
+    return _TOKEN[0]
+
+
+@contextlib.contextmanager
+def _private_ray_token():
+    """RAY_AUTH_MODE=token with this process's token file (:func:`_token_file`) for the
+    life of a local instance (the environment is restored afterwards)."""
+    saved = {k: os.environ.get(k) for k in ("RAY_AUTH_MODE", "RAY_AUTH_TOKEN_PATH")}
+    os.environ["RAY_AUTH_MODE"] = "token"
+    os.environ["RAY_AUTH_TOKEN_PATH"] = str(_token_file())
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def ray_init_kwargs(address: str | None, jobs: int, dashboard: bool = False) -> dict:
