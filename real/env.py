@@ -19,15 +19,21 @@ policy written against ``mapf_envs.parallel_env`` runs here unchanged. What diff
 * ``infos[a]["pos"]`` is the estimate (there is no ground truth);
 * a safety trip ends the episode: every agent terminates with ``crash_reason``
   ``"abort: ..."`` while the fleet lands (see :mod:`real.safety`);
-* ``close()`` (and the end of every episode at the next ``reset``) writes the flight log
-  (:mod:`real.flightlog`) to ``log_dir/<log_name>-<episode>.npz/.json``;
-  ``env.unwrapped.last_log`` holds their paths.
+* every episode has its own flight log (:mod:`real.recorder`):
+  ``log_dir/<log_name>-<UTC date-time>-<episode>.npz/.json`` (``.2``, ``.3``, ... when
+  taken), never overwritten by another flight. It is written when the episode ends (the
+  next ``reset``, ``close()``) whatever happens there (a second Ctrl-C while landing
+  included), and right after the emergency stop of a second Ctrl-C;
+  ``env.unwrapped.last_log`` holds its paths;
+* a geofence (the fleet's arena shrunk by ``safety.geofence_margin``) that excludes the
+  scenario's starts or goals is refused when the env is made, before anything flies;
+* ``clock`` (default the wall clock): ``real.simlink.world().clock`` of a world made with
+  ``realtime=False`` flies a ``sim://`` fleet on simulated time (fast and repeatable).
 """
 
 from __future__ import annotations
 
 import os
-import time
 from pathlib import Path
 
 import numpy as np
@@ -35,8 +41,10 @@ import numpy as np
 from mapf_envs.env import CrazyflieMapfEnv
 from mapf_envs.scenarios import Scenario, get_scenario
 from real.backend import RealBackend
+from real.clock import Clock
 from real.fleet_config import FleetConfig, FleetConfigError, load_fleet
-from real.flightlog import FlightRecorder
+from real.recorder import FlightRecorder, new_stem
+from real.safety import geofence
 
 
 class RealMapfEnv(CrazyflieMapfEnv):
@@ -49,6 +57,7 @@ class RealMapfEnv(CrazyflieMapfEnv):
         action: str = "position",
         log_dir: str | os.PathLike = "runs/flights",
         log_name: str | None = None,
+        clock: Clock | None = None,
         **options,
     ) -> None:
         cfg = fleet if isinstance(fleet, FleetConfig) else load_fleet(fleet)
@@ -65,26 +74,29 @@ class RealMapfEnv(CrazyflieMapfEnv):
                 f"{cfg.source}: arena {cfg.arena} does not contain scenario "
                 f"{sc.name!r}'s arena {sc.arena}"
             )
+        _check_geofence(cfg, sc)
         self.fleet_config = cfg
         self.log_dir = Path(log_dir)
-        self.log_name = log_name or f"{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+        self.log_name = log_name or sc.name
         self.last_log: tuple[Path, Path] | None = None
         self._episode = 0
         self._flew = False
+        self._stem: Path | None = None
         self._t_last: float | None = None
-        backend = RealBackend(cfg, list(sc.agents))
+        backend = RealBackend(cfg, list(sc.agents), clock=clock)
+        backend.on_emergency = self._write_log_now
         super().__init__(scenario=sc, action=action, backend=backend, **options)
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         """PettingZoo reset: land and log the previous episode (if any), then connect, arm and take
         off from the floor."""
-        if self._flew:
-            self.backend.land_all("next episode")
-            self.write_flight_log()
         options = dict(options or {})
         if options.get("start", "floor") != "floor":
             raise ValueError("real env: start must be 'floor'")
+        if self._flew:
+            self._end_episode("next episode")
         self._episode += 1
+        self._stem = new_stem(self.log_dir, self.log_name, self._episode)
         self._flew = True
         self._t_last = None
         self.backend.recorder = FlightRecorder(self.backend.agents, self.backend.uris)
@@ -104,10 +116,12 @@ class RealMapfEnv(CrazyflieMapfEnv):
 
     def write_flight_log(self) -> tuple[Path, Path]:
         """Write the current episode's flight log (module docstring); its two paths."""
+        if self._stem is None:
+            raise RuntimeError("write_flight_log: no episode has started (call reset())")
         st = self.backend.status()
         reasons = tuple(st.crash_reason)
         crash_time = np.asarray(st.crash_time, float) - self._t0
-        stem = self.log_dir / f"{self.log_name}-{self._episode}"
+        stem = self._stem
         self.last_log = self.backend.recorder.write(
             stem, self.plan, self._t0, reasons, crash_time,
             extra={"scenario": self.scenario.name, "action": self.action_type,
@@ -123,19 +137,48 @@ class RealMapfEnv(CrazyflieMapfEnv):
                                                 np.asarray(st.crash_time) - self._t0,
                                                 self._t_last)  # fmt: skip
 
+    def _write_log_now(self) -> None:
+        """The backend's ``on_emergency``: write the log at once (the landing may never end)."""
+        if self._flew:
+            self.write_flight_log()
+
+    def _end_episode(self, reason: str) -> None:
+        """Land, then write the episode's log whatever the landing raised (a second Ctrl-C)."""
+        try:
+            self.backend.land_all(reason)
+        finally:
+            self.write_flight_log()
+            self._flew = False
+
     def close(self) -> None:
-        """PettingZoo close: land and write the flight log if flown, then close the env."""
+        """PettingZoo close: land and write the flight log if flown (the log is written even when
+        the landing is interrupted), then close the env."""
         try:
             if self._flew:
-                self.backend.land_all("close")
-                self.write_flight_log()
-                self._flew = False
+                self._end_episode("close")
         finally:
             super().close()
 
 
+def _check_geofence(cfg: FleetConfig, sc: Scenario) -> None:
+    """FleetConfigError when the fleet's geofence leaves out a start or goal of ``sc``."""
+    try:
+        lo, hi = geofence(cfg.arena, cfg.safety)
+    except ValueError as e:
+        raise FleetConfigError(f"{cfg.source}: safety.geofence_margin: {e}") from None
+    for what, pts in (("start", sc.start_positions()), ("goal", sc.goal_positions())):
+        out = [f"{a} {tuple(round(float(v), 3) for v in p)}" for a, p in zip(sc.agents, pts)
+               if np.any(p < lo - 1e-9) or np.any(p > hi + 1e-9)]  # fmt: skip
+        if out:
+            raise FleetConfigError(
+                f"{cfg.source}: the geofence {tuple(lo.tolist())}..{tuple(hi.tolist())} m "
+                f"(arena shrunk by safety.geofence_margin {cfg.safety.geofence_margin} m) "
+                f"excludes the {what} positions of scenario {sc.name!r}: {', '.join(out)}"
+            )
+
+
 def parallel_env(fleet, scenario="arena-1", action="position", **options) -> RealMapfEnv:
     """A :class:`RealMapfEnv` (module docstring); ``options`` as ``mapf_envs.parallel_env``
-    (``control_hz``, ``max_cycles``, ``obs_type``, ``time_margin``, ...) plus ``log_dir``
-    and ``log_name``."""
+    (``control_hz``, ``max_cycles``, ``obs_type``, ``time_margin``, ...) plus ``log_dir``,
+    ``log_name`` and ``clock``."""
     return RealMapfEnv(fleet, scenario=scenario, action=action, **options)

@@ -3,6 +3,8 @@
 ```yaml
 # crazyflies.yaml
 drones:                       # one entry per Crazyflie (required, at least one)
+  # radio://<dongle>/<channel 0..125>/<250K|1M|2M>[/<address, 10 hex digits>]: two URIs
+  # with the same channel and address (hex case ignored; none = E7E7E7E7E7) are one drone
   - {uri: radio://0/80/2M/E7E7E7E701, agent: cf_0, group: 1}
   - {uri: radio://0/80/2M/E7E7E7E702, agent: cf_1}       # group default 0 (no group)
 arena: {min: [0, 0, 0], max: [2, 2, 2]}                # m (required)
@@ -36,6 +38,38 @@ from real.safety import SafetyLimits
 
 _URI = re.compile(r"^(radio://\d+/\d+/(250K|1M|2M)(/[0-9A-Fa-f]{10})?(\?.*)?|usb://\d+|"
                   r"udp://[\w.\-]+:\d+|sim://\d+)$")  # fmt: skip
+_RADIO = re.compile(r"^radio://(\d+)/(\d+)/(250K|1M|2M)(?:/([0-9A-Fa-f]{10}))?(?:\?.*)?$")
+
+RADIO_CHANNELS = (0, 125)
+"""the Crazyradio's channels (2400 + channel MHz)"""
+DEFAULT_RADIO_ADDRESS = "E7E7E7E7E7"
+"""the address a ``radio://`` URI without one means (cflib's default)"""
+
+
+def drone_identity(uri: str) -> str:
+    """What makes two URIs the same Crazyflie: a radio URI by its channel and address (hex
+    case ignored, the default address when there is none; the dongle and data rate do not
+    change which drone answers), ``udp://`` by host (case ignored) and port, others as
+    written."""
+    m = _RADIO.match(uri)
+    if m:
+        return f"radio:{int(m.group(2))}/{(m.group(4) or DEFAULT_RADIO_ADDRESS).upper()}"
+    if uri.startswith("udp://"):
+        return uri.lower()
+    return uri
+
+
+def _uri_range_error(uri: str) -> str:
+    """'' or what is out of range in a URI that matched ``_URI``."""
+    m = _RADIO.match(uri)
+    if m and not RADIO_CHANNELS[0] <= int(m.group(2)) <= RADIO_CHANNELS[1]:
+        lo, hi = RADIO_CHANNELS
+        return f"radio channel {int(m.group(2))} outside {lo}..{hi}: {uri!r}"
+    if uri.startswith("udp://"):
+        port = int(uri.rsplit(":", 1)[1])
+        if not 1 <= port <= 65535:
+            return f"UDP port {port} outside 1..65535: {uri!r}"
+    return ""
 
 
 class FleetConfigError(ValueError):
@@ -158,18 +192,23 @@ def fleet_from_dict(raw, source: str = "<dict>") -> FleetConfig:
         if not isinstance(uri, str) or not _URI.match(uri):
             raise _err(source, f"{p}.uri", f"not a Crazyflie URI (radio://0/80/2M/E7E7E7E7E7, "
                        f"usb://0, udp://host:port or sim://K): {uri!r}")  # fmt: skip
+        if _uri_range_error(uri):
+            raise _err(source, f"{p}.uri", _uri_range_error(uri))
         if not isinstance(agent, str) or not re.match(r"^[a-z]+_[0-9]+$", agent):
             raise _err(source, f"{p}.agent", f"must be an agent name like cf_0, got {agent!r}")
         if isinstance(group, bool) or not isinstance(group, int) or not 0 <= group <= 8:
             raise _err(source, f"{p}.group", f"must be an int in 0..8, got {group!r}")
         drones.append(Drone(uri, agent, group))
-    for key, what in (("uri", "URI"), ("agent", "agent")):
+    for key, what, ident in (("uri", "URI", drone_identity), ("agent", "agent", str)):
         seen: dict[str, int] = {}
         for k, d in enumerate(drones):
-            v = getattr(d, key)
+            v = ident(getattr(d, key))
             if v in seen:
-                raise _err(source, f"drones[{k}].{key}", f"{what} {v!r} also used by "
-                           f"drones[{seen[v]}]")  # fmt: skip
+                j = seen[v]
+                same = "" if getattr(d, key) == getattr(drones[j], key) else (
+                    f" (the same Crazyflie as {getattr(drones[j], key)!r})")  # fmt: skip
+                raise _err(source, f"drones[{k}].{key}", f"{what} {getattr(d, key)!r}{same} "
+                           f"also used by drones[{j}]")  # fmt: skip
             seen[v] = k
     if "arena" not in top:
         raise _err(source, "arena", "missing ({min: [x, y, z], max: [x, y, z]} in m)")

@@ -79,7 +79,7 @@ def fly(
             real.simlink.shutdown()
     npz, js = env.unwrapped.last_log
     from mapf_envs.metrics import FlightLog
-    from real.flightlog import load_events
+    from real.recorder import load_events
 
     m = flight_metrics(FlightLog.load(npz))
     return FlyResult(npz, js, m, load_events(js), time.perf_counter() - t0)

@@ -9,8 +9,10 @@ server = real.simlink.serve_udp(1, port=19850)   # drone 1 on udp://127.0.0.1:19
 ```
 
 ``sim://K`` is drone K of the process's one :class:`real.simworld.SimWorld` (created on
-first use with :class:`~real.simworld.WorldConfig` defaults: 10 drones in a row on the
-floor, empty arena, numpy physics, Loco noise, seed 0). :func:`configure` replaces it.
+first use with :class:`~real.simworld.WorldConfig` defaults: 10 Crazyflie 2.1 in a row on
+the floor, empty arena, numpy physics, Loco noise, seed 0, real time). :func:`configure`
+replaces it (``realtime=False``: simulated time, stepped by ``world().advance(s)`` or
+``world().clock``).
 
 :class:`SimDriver` is a ``cflib.crtp.crtpdriver.CRTPDriver`` (cflib has no plug-in API for
 drivers; :func:`register` appends the class to ``cflib.crtp.CLASSES``, idempotently, and
@@ -90,19 +92,24 @@ class _Inbox:
         self._heap: list[tuple[float, int, CRTPPacket]] = []
         self._count = itertools.count()
         self._cv = threading.Condition()
+        self._taken = False
+        """the reader took a packet and has not asked for the next one yet"""
 
     def put(self, pk: CRTPPacket, delay: float) -> None:
         with self._cv:
             heapq.heappush(self._heap, (time.monotonic() + delay, next(self._count), pk))
-            self._cv.notify()
+            self._cv.notify_all()
 
     def get(self, wait: float) -> CRTPPacket | None:
         """Next due packet; wait 0: poll, < 0: forever, > 0: at most ``wait`` s."""
         deadline = None if wait < 0 else time.monotonic() + wait
         with self._cv:
+            self._taken = False  # the reader is done with the previous packet
+            self._cv.notify_all()
             while True:
                 now = time.monotonic()
                 if self._heap and self._heap[0][0] <= now:
+                    self._taken = True
                     return heapq.heappop(self._heap)[2]
                 if deadline is not None and now >= deadline:
                     return None
@@ -110,6 +117,12 @@ class _Inbox:
                 limit = deadline if until is None else (until if deadline is None
                                                         else min(until, deadline))  # fmt: skip
                 self._cv.wait(None if limit is None else max(limit - now, 0.0))
+
+    def wait_idle(self, timeout: float) -> bool:
+        """Wait until the inbox is empty and the reader has finished with the last packet it
+        took (it asked for the next one); False after ``timeout`` s."""
+        with self._cv:
+            return self._cv.wait_for(lambda: not self._heap and not self._taken, timeout)
 
 
 class SimDriver(CRTPDriver):
@@ -148,6 +161,10 @@ class SimDriver(CRTPDriver):
         cb = self._error_cb
         if cb is not None:
             cb(f"SimDriver {self.uri}: {message}")
+
+    def wait_idle(self, timeout: float) -> bool:
+        """Endpoint wait_idle: until cflib's reader thread has handled every packet so far."""
+        return self._inbox.wait_idle(timeout)
 
     # CRTPDriver
     def send_packet(self, pk) -> None:
@@ -232,6 +249,10 @@ class UdpServer:
 
     def link_error(self, message: str) -> None:
         """UDP has no way to tell the client; cflib's UdpDriver never notices."""
+
+    def wait_idle(self, timeout: float) -> bool:
+        """Endpoint wait_idle: a UDP client cannot be watched; returns False at once."""
+        return False
 
     def _run(self) -> None:
         while not self._stop.is_set():

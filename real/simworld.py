@@ -1,8 +1,19 @@
 """Simulated Crazyflies that speak CRTP: the firmware side of the simulated link.
 
 A :class:`SimWorld` is one :class:`mapf_envs.sim.Fleet` (firmware emulation + physics +
-Loco positioning) stepped in **real time** by a background thread in chunks of
-``chunk`` s (default 10 ms; physics at ``rate_hz``, default 500 Hz). Each drone has a
+Loco positioning) stepped in chunks of ``chunk`` s (default 10 ms; physics at
+``rate_hz``, default 500 Hz), on one of two clocks (``WorldConfig.realtime``):
+
+* ``realtime=True`` (default): a background thread steps it in **real time**, as a real
+  drone lives; its ``clock`` is the wall clock;
+* ``realtime=False``: **simulated time**. Nothing moves until someone lets time pass:
+  ``world.advance(s)`` (or ``world.clock.sleep(s)``, the :class:`real.clock.Clock` a
+  :class:`real.backend.RealBackend` can fly on) steps the world, and after each chunk
+  waits until every ``sim://`` client (cflib's reader thread) has taken the packets of
+  that chunk. Flights take as long as computing them and the samples a client sees are
+  those of the simulated instants (latency faults are simulated time too).
+
+Each drone has a
 :class:`SimCrazyflie` that answers the packets cflib sends (see :mod:`real.crtp` for the
 ports) and streams the log blocks cflib starts. Links (:class:`Endpoint`: the cflib driver
 of :mod:`real.simlink` or the UDP server) attach to a drone and receive its packets.
@@ -21,8 +32,12 @@ What the simulated firmware implements
   ``define_trajectory`` (poly4d pieces; the compressed format is refused);
 * high-level commander, generic setpoints, notify-stop, legacy RPYT with thrust 0 (what
   cflib's ``close_link`` sends: motors off), all fed to the firmware emulation;
-* supervisor: state bitfield, arming (commands are ignored until armed, as with
-  ``supervisor``'s arming on the real drone), emergency stop (locks the drone);
+* supervisor: state bitfield, arming, emergency stop (locks the drone). The drone is a
+  **Crazyflie 2.1**: its firmware is built without ``MOTORS_REQUIRE_ARMING``, so the
+  supervisor arms it by itself (``supervisor.info`` bit 2, auto-arm) and a client that
+  never sends an arming request flies, as Bitcraze's examples for the 2.1 do; a disarm
+  request is followed by the automatic re-arming. ``WorldConfig(require_arming=True)``
+  is the Crazyflie 2.1 Brushless: commands are ignored until an arming request;
 * battery: ``vbat_rest`` V at rest, ``vbat_sag`` V less with the motors on, falling
   ``vbat_drain`` V/s in flight; ``pm.state`` 3 (low power) below ``vbat_low`` V.
 
@@ -42,8 +57,9 @@ from typing import Protocol
 
 import numpy as np
 
-from mapf_envs.commands import StopSetpoint, UploadTrajectory
+from mapf_envs.commands import COMMAND_TYPES, Dispatch, StopSetpoint, UploadTrajectory
 from real import crtp
+from real.clock import Clock, WallClock
 from real.crtp import Packet
 from real.faults import Faults
 
@@ -102,6 +118,11 @@ class Endpoint(Protocol):
         """Report a link error ``message`` to the client."""
         ...
 
+    def wait_idle(self, timeout: float) -> bool:
+        """Wait (at most ``timeout`` s of wall clock) until the client has taken every
+        packet delivered so far; False on timeout (or when the endpoint cannot tell)."""
+        ...
+
 
 @dataclass
 class WorldConfig:
@@ -129,6 +150,11 @@ class WorldConfig:
     vbat_low: float = 3.2
     link_error_after: float = 1.0
     """s a link must be down before cflib is told (like the radio driver's retries)"""
+    realtime: bool = True
+    """True: stepped in real time by a thread; False: simulated time, stepped by
+    ``SimWorld.advance`` (module docstring)"""
+    require_arming: bool = False
+    """False: a Crazyflie 2.1 (auto-arming); True: the 2.1 Brushless (arm first)"""
     fleet_options: dict = field(default_factory=dict)
 
 
@@ -152,7 +178,8 @@ class SimCrazyflie:
         self.params = {name: float(default) for name, _, default in PARAM_TOC}
         self.blocks: dict[int, _LogBlock] = {}
         self.traj_mem = bytearray(TRAJ_MEM_SIZE)
-        self.armed = False
+        self.auto_arm = not world.config.require_arming
+        self.armed = self.auto_arm
         self.kalman_reset_t = -1e9
         self.flight_time = 0.0
         self.faults = Faults()
@@ -176,6 +203,8 @@ class SimCrazyflie:
         i = self.index
         locked = bool(st.locked[i])
         bits = 1 << crtp.SUP_CAN_BE_ARMED
+        if self.auto_arm:
+            bits |= 1 << crtp.SUP_AUTO_ARM
         if self.armed:
             bits |= 1 << crtp.SUP_IS_ARMED
             if not locked:
@@ -416,7 +445,11 @@ class SimCrazyflie:
             want = bool(d[1])
             if want or not bool(self.world.status_cache.motors_on[self.index]):
                 self.armed = want
-            self.world.event(self.index, "armed" if self.armed else "disarmed")
+            text = "armed" if self.armed else "disarmed"
+            if not self.armed and self.auto_arm:  # the supervisor re-arms at once
+                self.armed = True
+                text = "disarmed, then auto-armed again (no arming required)"
+            self.world.event(self.index, text)
             return [Packet(P, 1, bytes((0x81, 1, int(self.armed))))]
         if ch == 1 and cmd == 0x02:
             return [Packet(P, 1, bytes((0x82, 0, 0)))]
@@ -430,7 +463,7 @@ class SimCrazyflie:
 
     def _command(self, cmd, needs_arming: bool = True) -> None:
         w = self.world
-        if needs_arming and not self.armed:
+        if needs_arming and _NEEDS_ARMING[cmd] and not self.armed:
             w.event(self.index, f"{type(cmd).__name__} ignored: not armed")
             return
         try:
@@ -439,31 +472,63 @@ class SimCrazyflie:
             w.event(self.index, f"{type(cmd).__name__} refused: {err}")
         w.commands[self.index].append((w.fleet.time, cmd))
 
-    def _high_level(self, cmd) -> None:
+    def _high_level(self, msg) -> None:
+        """A decoded high-level packet: a group mask, a trajectory definition, or a command."""
+        _HIGH_LEVEL_MESSAGES.get(type(msg), SimCrazyflie._command)(self, msg)
+
+    def _set_group_mask(self, msg: crtp.SetGroupMask) -> None:
+        self.world.fleet.firmware.set_group_mask(self.index, msg.mask)
+
+    def _define_trajectory(self, msg: crtp.DefineTrajectory) -> None:
         w = self.world
-        if isinstance(cmd, crtp.SetGroupMask):
-            w.fleet.firmware.set_group_mask(self.index, cmd.mask)
+        if msg.kind != 0:
+            w.event(self.index, "define_trajectory refused: compressed trajectories")
             return
-        if isinstance(cmd, crtp.DefineTrajectory):
-            if cmd.kind != 0:
-                w.event(self.index, "define_trajectory refused: compressed trajectories")
-                return
-            end = cmd.offset + cmd.n_pieces * crtp.POLY4D_BYTES
-            if cmd.n_pieces < 1 or end > TRAJ_MEM_SIZE:
-                w.event(self.index, "define_trajectory refused: outside trajectory memory")
-                return
-            raw = self.traj_mem[cmd.offset : end]
-            pieces = tuple(
-                crtp.decode_poly4d(raw[k * crtp.POLY4D_BYTES : (k + 1) * crtp.POLY4D_BYTES])
-                for k in range(cmd.n_pieces)
-            )
-            self._command(UploadTrajectory(cmd.trajectory_id, pieces), needs_arming=False)
+        end = msg.offset + msg.n_pieces * crtp.POLY4D_BYTES
+        if msg.n_pieces < 1 or end > TRAJ_MEM_SIZE:
+            w.event(self.index, "define_trajectory refused: outside trajectory memory")
             return
-        self._command(cmd)
+        raw = self.traj_mem[msg.offset : end]
+        pieces = tuple(
+            crtp.decode_poly4d(raw[k * crtp.POLY4D_BYTES : (k + 1) * crtp.POLY4D_BYTES])
+            for k in range(msg.n_pieces)
+        )
+        self._command(UploadTrajectory(msg.trajectory_id, pieces))
+
+
+#: decoded high-level messages that are not commands -> their handler
+_HIGH_LEVEL_MESSAGES = {
+    crtp.SetGroupMask: SimCrazyflie._set_group_mask,
+    crtp.DefineTrajectory: SimCrazyflie._define_trajectory,
+}
+
+#: command type -> whether the simulated drone ignores it until armed (a trajectory
+#: upload is a memory operation: it is taken unarmed, as by the firmware)
+_NEEDS_ARMING: Dispatch = Dispatch(
+    "SimCrazyflie", {t: t is not UploadTrajectory for t in COMMAND_TYPES}
+)
+
+
+class SimClock:
+    """A world's simulated time as a :class:`real.clock.Clock`: ``now()`` is the world's time
+    (s), ``sleep(s)`` steps the world by ``s`` seconds (at least one chunk when ``s`` > 0)."""
+
+    def __init__(self, world: SimWorld) -> None:
+        self.world = world
+
+    def now(self) -> float:
+        """The world's simulated time (s)."""
+        return self.world.time
+
+    def sleep(self, seconds: float) -> None:
+        """Step the world ``seconds`` s, rounded up to whole chunks (nothing when <= 0)."""
+        if seconds > 0.0:
+            self.world.advance(seconds)
 
 
 class SimWorld:
-    """One simulated world of ``config.n_drones`` Crazyflies stepped in real time."""
+    """One simulated world of ``config.n_drones`` Crazyflies, in real or simulated time
+    (module docstring)."""
 
     def __init__(self, config: WorldConfig | None = None) -> None:
         from mapf_envs.sim import Fleet
@@ -484,14 +549,22 @@ class SimWorld:
         self._events: list[tuple[float, int, str]] = []
         self._fw_events_seen = 0
         self._delayed: list[tuple[float, int, Packet]] = []
+        """uplink packets held by a latency fault: (due time of ``_now``, drone, packet)"""
+        self._held: list[tuple[float, int, Packet]] = []
+        """downlink packets held by a latency fault on simulated time (sim s, drone, packet)"""
         self._rng = random.Random(c.seed)
         self.est_cache = self.fleet.estimate()
         self.status_cache = self.fleet.status()
         self.lag = 0.0
         """s the simulated clock fell behind the wall clock (chunks skipped when loaded)"""
+        self._closed = False
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="SimWorld", daemon=True)
-        self._thread.start()
+        self.clock: Clock = WallClock() if c.realtime else SimClock(self)
+        """the world's clock: the wall clock in real time, else its simulated time"""
+        self._thread: threading.Thread | None = None
+        if c.realtime:
+            self._thread = threading.Thread(target=self._run, name="SimWorld", daemon=True)
+            self._thread.start()
 
     # ------------------------------------------------------------------ public
     @property
@@ -550,17 +623,42 @@ class SimWorld:
             if via_faults and (f.link_down or (f.loss and self._rng.random() < f.loss)):
                 return
             if via_faults and f.latency > 0.0:
-                self._delayed.append((time.monotonic() + f.latency, drone, pk))
+                self._delayed.append((self._now() + f.latency, drone, pk))
                 return
             replies = d.handle(pk)
         self._send(drone, replies)
 
+    def advance(self, seconds: float) -> None:
+        """Simulated time only: step ``seconds`` s (rounded up to whole chunks), chunk by
+        chunk, each followed by its log data and a wait until the ``sim://`` clients took
+        it (and before the first, until they handled everything so far). RuntimeError in
+        real time or once closed."""
+        c = self.config
+        if c.realtime:
+            raise RuntimeError("SimWorld.advance: the world runs in real time (realtime=True)")
+        if self._closed:
+            raise RuntimeError("SimWorld.advance: the world is closed")
+        k = max(1, math.ceil(float(seconds) / c.chunk - 1e-9))
+        self.wait_idle()  # what the clients sent in answer to earlier packets comes first
+        for _ in range(k):
+            self._chunk(1)
+            self.wait_idle()
+
+    def wait_idle(self, timeout: float = 2.0) -> None:
+        """Wait until every attached endpoint has taken the packets delivered so far (at most
+        ``timeout`` s of wall clock each)."""
+        for e in list(self.endpoints):
+            if e is not None:
+                e.wait_idle(timeout)
+
     def close(self) -> None:
         """Stop the real-time thread and release the fleet (idempotent)."""
         self._stop.set()
-        if self._thread.is_alive() and threading.current_thread() is not self._thread:
-            self._thread.join(timeout=2.0)
+        th = self._thread
+        if th is not None and th.is_alive() and threading.current_thread() is not th:
+            th.join(timeout=2.0)
         with self.lock:
+            self._closed = True
             self.fleet.close()
             eps = [e for e in self.endpoints if e is not None]
             self.endpoints = [None] * self.n
@@ -568,6 +666,10 @@ class SimWorld:
             e.link_error("simulated world closed")
 
     # ------------------------------------------------------------------ internals
+    def _now(self) -> float:
+        """The time latency faults are measured in: wall clock in real time, else sim s."""
+        return time.monotonic() if self.config.realtime else self.fleet.time
+
     def _check(self, drone: int) -> int:
         if not (isinstance(drone, int) and 0 <= drone < self.n):
             raise ValueError(f"sim drone {drone!r} does not exist: the world has {self.n}")
@@ -583,6 +685,9 @@ class SimWorld:
         for p in packets:
             if f.link_down or (f.loss and self._rng.random() < f.loss):
                 continue
+            if f.latency > 0.0 and not self.config.realtime:
+                self._held.append((self.fleet.time + f.latency, drone, p))
+                continue
             ep.deliver(p, f.latency)
 
     def _collect_firmware_events(self) -> None:
@@ -590,6 +695,57 @@ class SimWorld:
         for t, i, text in fw[self._fw_events_seen :]:
             self._events.append((t, i, f"firmware: {text}"))
         self._fw_events_seen = len(fw)
+
+    def _chunk(self, behind: int) -> bool:
+        """Step ``behind`` chunks at once, then send what is due (log data, packets held by
+        latency faults, link errors). False when the fleet can no longer step."""
+        c = self.config
+        outgoing: list[tuple[int, list[Packet]]] = []
+        errors: list[Endpoint] = []
+        with self.lock:
+            if self._closed:
+                return False
+            try:
+                self.fleet.step(behind * c.chunk)
+            except RuntimeError:
+                return False
+            now = self.fleet.time
+            self.est_cache = self.fleet.estimate()
+            self.status_cache = self.fleet.status()
+            t = self._now()
+            due = [x for x in self._delayed if x[0] <= t]
+            if due:
+                self._delayed = [x for x in self._delayed if x[0] > t]
+            held = [x for x in self._held if x[0] <= now + 1e-9]
+            if held:
+                self._held = [x for x in self._held if x[0] > now + 1e-9]
+            for i, d in enumerate(self.drones):
+                if self.status_cache.motors_on[i]:
+                    d.flight_time += behind * c.chunk
+                if d.faults.link_down and not d.link_error_sent and d.down_since is not None:
+                    if now - d.down_since >= c.link_error_after and self.endpoints[i]:
+                        d.link_error_sent = True
+                        errors.append(self.endpoints[i])
+                if self.endpoints[i] is None or d.faults.log_stalled:
+                    continue
+                pk = d.log_packets(now)
+                if pk:
+                    outgoing.append((i, pk))
+            for _, i, p in due:
+                outgoing.append((i, self.drones[i].handle(p)))
+            self._collect_firmware_events()
+            eps = list(self.endpoints)
+        for _, i, p in held:
+            if eps[i] is not None:
+                eps[i].deliver(p, 0.0)
+        for i, pk in outgoing:
+            self._send(i, pk)
+        for e in errors:
+            threading.Thread(
+                target=e.link_error, args=("Too many packets lost (simulated link down)",),
+                daemon=True,
+            ).start()  # fmt: skip
+        return True
 
     def _run(self) -> None:
         c = self.config
@@ -608,40 +764,5 @@ class SimWorld:
                 t0 += (behind - c.max_catch_up) * c.chunk
                 behind = c.max_catch_up
             k += behind
-            outgoing: list[tuple[int, list[Packet]]] = []
-            errors: list[Endpoint] = []
-            with self.lock:
-                if self._stop.is_set():
-                    break
-                try:
-                    self.fleet.step(behind * c.chunk)
-                except RuntimeError:
-                    break
-                now = self.fleet.time
-                self.est_cache = self.fleet.estimate()
-                self.status_cache = self.fleet.status()
-                due = [x for x in self._delayed if x[0] <= time.monotonic()]
-                if due:
-                    self._delayed = [x for x in self._delayed if x[0] > time.monotonic()]
-                for i, d in enumerate(self.drones):
-                    if self.status_cache.motors_on[i]:
-                        d.flight_time += behind * c.chunk
-                    if d.faults.link_down and not d.link_error_sent and d.down_since is not None:
-                        if now - d.down_since >= c.link_error_after and self.endpoints[i]:
-                            d.link_error_sent = True
-                            errors.append(self.endpoints[i])
-                    if self.endpoints[i] is None or d.faults.log_stalled:
-                        continue
-                    pk = d.log_packets(now)
-                    if pk:
-                        outgoing.append((i, pk))
-                for _, i, p in due:
-                    outgoing.append((i, self.drones[i].handle(p)))
-                self._collect_firmware_events()
-            for i, pk in outgoing:
-                self._send(i, pk)
-            for e in errors:
-                threading.Thread(
-                    target=e.link_error, args=("Too many packets lost (simulated link down)",),
-                    daemon=True,
-                ).start()  # fmt: skip
+            if self._stop.is_set() or not self._chunk(behind):
+                break

@@ -23,7 +23,7 @@ from controllers import bench  # noqa: E402
 from mapf_envs.metrics import FlightLog, flight_metrics  # noqa: E402
 from mapf_envs.scenarios import get_scenario  # noqa: E402
 from real.fleet_config import sim_fleet  # noqa: E402
-from real.flightlog import load_events  # noqa: E402
+from real.recorder import load_events  # noqa: E402
 
 SCENARIO = "arena-1"
 MARGIN = 1.0  # s of episode after the makespan (keeps the CI flights short)

@@ -255,6 +255,16 @@ def test_fleet_file_loads(tmp_path):
         ({"safety": {"max_speed": "fast"}}, "safety.max_speed"),
         ({"safety": {"response": "panic"}}, "safety"),
         ({"extra": 1}, "(top level).extra"),
+        # the same drone written twice: hex case, the implicit default address
+        ({"drones": [{"uri": "radio://0/80/2M/E7E7E7E701", "agent": "cf_0"},
+                     {"uri": "radio://0/80/2M/e7e7e7e701", "agent": "cf_1"}]}, "drones[1].uri"),
+        ({"drones": [{"uri": "radio://0/80/2M", "agent": "cf_0"},
+                     {"uri": "radio://0/80/2M/E7E7E7E7E7", "agent": "cf_1"}]}, "drones[1].uri"),
+        ({"drones": [{"uri": "radio://0/999/2M/E7E7E7E701", "agent": "cf_0"}]}, "drones[0].uri"),
+        ({"drones": [{"uri": "radio://0/126/2M", "agent": "cf_0"}]}, "drones[0].uri"),
+        ({"drones": [{"uri": "udp://127.0.0.1:70000", "agent": "cf_0"}]}, "drones[0].uri"),
+        ({"drones": [{"uri": "udp://LOCALHOST:2000", "agent": "cf_0"},
+                     {"uri": "udp://localhost:2000", "agent": "cf_1"}]}, "drones[1].uri"),
     ],
 )  # fmt: skip
 def test_fleet_file_errors_name_the_field(patch, field):
@@ -262,6 +272,34 @@ def test_fleet_file_errors_name_the_field(patch, field):
     with pytest.raises(FleetConfigError) as e:
         fleet_from_dict(raw, "crazyflies.yaml")
     assert str(e.value).startswith(f"crazyflies.yaml: {field}")
+
+
+def test_fleet_file_same_drone_messages_and_distinct_drones():
+    with pytest.raises(FleetConfigError, match="the same Crazyflie as 'radio://0/80/2M'"):
+        fleet_from_dict({**GOOD, "drones": [
+            {"uri": "radio://0/80/2M", "agent": "cf_0"},
+            {"uri": "radio://1/80/1M/e7e7e7e7e7", "agent": "cf_1"}]}, "f.yaml")  # fmt: skip
+    with pytest.raises(FleetConfigError, match="radio channel 999 outside 0..125"):
+        fleet_from_dict({**GOOD, "drones": [{"uri": "radio://0/999/2M", "agent": "cf_0"}]})
+    ok = fleet_from_dict({**GOOD, "drones": [  # other channel, other address: other drones
+        {"uri": "radio://0/80/2M", "agent": "cf_0"}, {"uri": "radio://0/90/2M", "agent": "cf_1"},
+        {"uri": "radio://0/80/2M/E7E7E7E702", "agent": "cf_2"},
+        {"uri": "radio://0/125/2M", "agent": "cf_3"}]})  # fmt: skip
+    assert len(ok.drones) == 4
+
+
+def test_geofence_excluding_the_starts_is_refused_before_flying():
+    import real
+    from real.fleet_config import sim_fleet
+
+    # arena-1's starts are 0.25 m from the arena's sides: a 0.3 m margin leaves them out
+    fleet = sim_fleet(["cf_0", "cf_1", "cf_2"], ARENA, SafetyLimits(geofence_margin=0.3))
+    with pytest.raises(FleetConfigError, match=r"geofence .* excludes the start positions of "
+                       r"scenario 'arena-1': cf_0 \(0.25, 0.75, 0.5\)"):  # fmt: skip
+        real.parallel_env(fleet, scenario="arena-1")
+    fleet = sim_fleet(["cf_0", "cf_1", "cf_2"], ARENA, SafetyLimits(geofence_margin=1.5))
+    with pytest.raises(FleetConfigError, match="geofence_margin"):
+        real.parallel_env(fleet, scenario="arena-1")
 
 
 def test_fleet_file_not_yaml(tmp_path):

@@ -63,14 +63,14 @@ def test_dispatch_tables_cover_every_command():
     # every consumer's table is built at import: importing them checks their coverage
     import mapf_envs.sim.firmware as fw
     import mapf_envs.sim.fleet as fl
-    import real.backend as rb
+    import real.dispatch as rd
     import real.safety as rs
 
     assert {fw._FIRMWARE_INTAKE.consumer, fl._FLEET_INTAKE.consumer} == {
         "Firmware.submit",
         "Fleet.send",
     }
-    assert rs._FILTERS.consumer and rb._CFLIB.consumer
+    assert rs._FILTERS.consumer and rd.CFLIB_CALLS.consumer
 
 
 def test_rpm_setpoint_is_a_command():

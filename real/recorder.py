@@ -1,24 +1,34 @@
-"""Flight logs of real flights, in the benchmark's format.
+"""Flight logs of flights through ``real/`` (radio or ``sim://``), in the benchmark's format.
 
-A flight writes two files next to each other:
+One :class:`FlightRecorder` collects a flight as it happens (samples, events, commands;
+thread-safe) whatever the link: the same recorder serves flights on real Crazyflies and on
+the simulated link. A flight writes two files next to each other:
 
 * ``<stem>.npz``: a :class:`mapf_envs.metrics.FlightLog` (``FlightLog.load`` reads it,
   ``flight_metrics`` computes the same tracking-error and separation numbers as for
   simulated flights): the logged ``stateEstimate`` positions of every drone sampled every
-  ``sample_period`` (10 ms) of the control loop, times in s of plan time (negative during
-  take-off), the plan, crash/abort reasons and times;
+  10 ms of the control loop, times in s of plan time (negative during take-off), the plan,
+  crash/abort reasons and times;
 * ``<stem>.json``: what the npz cannot hold: ``agents``, ``uris``, ``events`` (time s,
   agent or null, kind, text: connection, estimator, arming, safety trips, refused and
   clipped commands, landing, link and firmware messages), ``commands`` (time s, agent,
   the command's repr, as sent after the safety filter), ``battery`` (times s and
-  ``vbat`` V per agent), ``velocity`` is not stored (the npz carries positions only).
+  ``vbat`` V per agent); velocities are not stored (the npz carries positions only).
+
+Nothing is ever overwritten by another flight: :func:`new_stem` gives every flight its own
+stem (``<name>-<UTC date-time>-<episode>``, with ``.2``, ``.3`` ... appended when taken) and
+reserves it by creating its ``.json`` exclusively. Writing the same flight again (after the
+landing that followed an emergency) replaces its own files atomically.
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
+import os
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,13 +48,47 @@ class Event:
     text: str
 
 
+def new_stem(log_dir: str | os.PathLike, name: str, episode: int) -> Path:
+    """A stem no flight has used: ``log_dir/<name>-<YYYYmmdd-HHMMSS>-<episode>`` (UTC), with
+    ``.2``, ``.3``, ... appended until its ``.json`` can be created exclusively (it is
+    created, empty, to reserve the stem). OSError if ``log_dir`` cannot be written."""
+    d = Path(log_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    base = f"{name}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}-{episode}"
+    for k in range(1, 10_000):
+        stem = d / (base if k == 1 else f"{base}.{k}")
+        try:
+            with open(stem.with_name(stem.name + ".json"), "x"):
+                pass
+        except FileExistsError:
+            continue
+        if stem.with_name(stem.name + ".npz").exists():
+            continue  # an npz without its json: leave it alone too
+        return stem
+    raise FileExistsError(f"{d}: no free flight log name for {base}")
+
+
+_TMP_COUNT = itertools.count()
+
+
+def _replace_atomically(path: Path, write) -> None:
+    """``write(tmp)`` then rename ``tmp`` over ``path`` (a reader never sees half a file)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}-{next(_TMP_COUNT)}.part{path.suffix}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
 class FlightRecorder:
     """Collects a flight as it happens (thread-safe; times are backend seconds)."""
 
     def __init__(self, agents: list[str], uris: list[str]) -> None:
         self.agents = list(agents)
         self.uris = list(uris)
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # re-entrant: the second Ctrl-C handler writes
         self.times: list[float] = []
         self.pos: list[np.ndarray] = []
         self.vbat: list[np.ndarray] = []
@@ -78,7 +122,7 @@ class FlightRecorder:
     def flight_log(self, plan, t0: float, crash_reason=None, crash_time=None,
                    t_end: float | None = None) -> FlightLog:  # fmt: skip
         """The samples up to backend time ``t_end`` (None: all) as a FlightLog with plan time
-        ``t - t0``."""
+        ``t - t0`` (s)."""
         with self._lock:
             times = np.array(self.times)
             pos = np.stack(self.pos) if self.pos else np.zeros((0, len(self.agents), 3))
@@ -99,12 +143,14 @@ class FlightRecorder:
         extra: dict | None = None,
         t_end: float | None = None,
     ) -> tuple[Path, Path]:
-        """Write ``<stem>.npz`` (samples up to ``t_end``: the episode, without the landing
-        that follows it) and ``<stem>.json`` (everything; module docstring); their paths."""
+        """Write ``<stem>.npz`` (samples up to ``t_end`` s: the episode, without the landing
+        that follows it) and ``<stem>.json`` (everything; module docstring), each replaced
+        atomically; their paths. Use a stem of :func:`new_stem`."""
         stem = Path(stem)
         stem.parent.mkdir(parents=True, exist_ok=True)
         log = self.flight_log(plan, t0, crash_reason, crash_time, t_end)
-        npz = log.save(stem.with_name(stem.name + ".npz"))
+        npz = stem.with_name(stem.name + ".npz")
+        _replace_atomically(npz, log.save)
         with self._lock:
             vb = np.stack(self.vbat) if self.vbat else np.zeros((0, len(self.agents)))
             doc = {
@@ -123,7 +169,8 @@ class FlightRecorder:
                 **(extra or {}),
             }
         js = stem.with_name(stem.name + ".json")
-        js.write_text(json.dumps(doc, indent=1))
+        text = json.dumps(doc, indent=1)
+        _replace_atomically(js, lambda p: p.write_text(text))
         return npz, js
 
 
