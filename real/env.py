@@ -130,13 +130,6 @@ class RealMapfEnv(CrazyflieMapfEnv):
         )  # fmt: skip
         return self.last_log
 
-    def real_flight_log(self):
-        """The episode's 10 ms estimate stream as a :class:`mapf_envs.metrics.FlightLog`."""
-        st = self.backend.status()
-        return self.backend.recorder.flight_log(self.plan, self._t0, tuple(st.crash_reason),
-                                                np.asarray(st.crash_time) - self._t0,
-                                                self._t_last)  # fmt: skip
-
     def _write_log_now(self) -> None:
         """The backend's ``on_emergency``: write the log at once (the landing may never end)."""
         if self._flew:

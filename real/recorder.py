@@ -51,17 +51,21 @@ class Event:
 def new_stem(log_dir: str | os.PathLike, name: str, episode: int) -> Path:
     """A stem no flight has used: ``log_dir/<name>-<YYYYmmdd-HHMMSS>-<episode>`` (UTC), with
     ``.2``, ``.3``, ... appended until its ``.json`` can be created exclusively (it is
-    created, empty, to reserve the stem). OSError if ``log_dir`` cannot be written."""
+    created, empty, to reserve the stem). RuntimeError naming ``log_dir`` if it cannot be
+    written (before anything flies)."""
     d = Path(log_dir)
-    d.mkdir(parents=True, exist_ok=True)
     base = f"{name}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}-{episode}"
     for k in range(1, 10_000):
         stem = d / (base if k == 1 else f"{base}.{k}")
         try:
+            d.mkdir(parents=True, exist_ok=True)
             with open(stem.with_name(stem.name + ".json"), "x"):
                 pass
         except FileExistsError:
             continue
+        except OSError as e:
+            raise RuntimeError(f"{d}: cannot write flight logs there: "
+                               f"{e.strerror or e}") from None  # fmt: skip
         if stem.with_name(stem.name + ".npz").exists():
             continue  # an npz without its json: leave it alone too
         return stem
@@ -113,11 +117,6 @@ class FlightRecorder:
         """Record the command sent to drone index ``drone`` at time ``t`` (s), as its repr."""
         with self._lock:
             self.commands.append((float(t), self.agents[drone], repr(cmd)))
-
-    def events_of(self, kind: str) -> list[Event]:
-        """The recorded events of ``kind``, oldest first."""
-        with self._lock:
-            return [e for e in self.events if e.kind == kind]
 
     def flight_log(self, plan, t0: float, crash_reason=None, crash_time=None,
                    t_end: float | None = None) -> FlightLog:  # fmt: skip

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import struct
 from types import SimpleNamespace
 
@@ -307,3 +308,24 @@ def test_fleet_file_not_yaml(tmp_path):
     p.write_text("drones: [")
     with pytest.raises(FleetConfigError, match="f.yaml: not valid YAML"):
         load_fleet(p)
+
+
+# ------------------------------------------------------------------------------ flight logs
+def test_flight_log_names_are_never_reused(tmp_path):
+    from real.recorder import new_stem
+
+    stems = [new_stem(tmp_path, "arena-1-bhl", 1) for _ in range(3)]  # the same second
+    assert len({s.name for s in stems}) == 3
+    assert all(s.with_name(s.name + ".json").exists() for s in stems)  # reserved
+    (tmp_path / "ro").mkdir()
+    (tmp_path / "ro").chmod(0o500)
+    try:
+        if not os.access(tmp_path / "ro", os.W_OK):  # (root can write anyway)
+            with pytest.raises(RuntimeError, match="cannot write flight logs"):
+                new_stem(tmp_path / "ro", "x", 1)
+    finally:
+        (tmp_path / "ro").chmod(0o700)
+    afile = tmp_path / "file"
+    afile.write_text("")
+    with pytest.raises(RuntimeError, match="cannot write flight logs"):
+        new_stem(afile / "logs", "x", 1)
