@@ -108,6 +108,24 @@ def normalize(a: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
     return 2.0 * (np.asarray(a) - low) / (high - low) - 1.0
 
 
+def as_action_array(rows, names) -> np.ndarray:
+    """The actions ``rows`` (one per agent of ``names``) as one (n, d) float64 array;
+    ValueError naming the agent when a row is not numbers of one length (complex values
+    included: they would lose their imaginary part)."""
+    out = []
+    for name, row in zip(names, rows):
+        a = np.asarray(row)
+        if a.dtype.kind not in "biuf":
+            raise ValueError(
+                f"step(): agent {name}: the action must be real numbers, got dtype {a.dtype}"
+            )
+        out.append(a.astype(float, copy=False))
+    try:
+        return np.asarray(out, dtype=float)
+    except ValueError as err:
+        raise ValueError(f"step(): actions must be arrays of numbers of one shape: {err}") from err
+
+
 def check_actions(
     a: np.ndarray, low: np.ndarray, high: np.ndarray, names, action: str, clip: bool
 ) -> np.ndarray:

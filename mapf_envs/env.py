@@ -65,6 +65,16 @@ the Loco anchors, the room extends beyond it, and with Loco's errors (outliers o
 All agents are truncated when the plan time reaches ``makespan + time_margin``
 (default 5 s) or after ``max_cycles`` steps.
 
+Stepping after every agent has left (all terminated or truncated, ``agents == []``) is
+allowed and does nothing: the simulation does not advance and ``step`` returns five
+empty dicts (PettingZoo's dicts are keyed by the live agents, and there are none).
+SuperSuit's ``black_death_v3`` relies on this: it ends the episode only at the step
+whose agents are all terminated *and* truncated, which an empty step is, so PettingZoo's
+SB3 recipe (``black_death_v3`` -> ``pettingzoo_env_to_vec_env_v1`` ->
+``concat_vec_envs_v1``) trains on this env unchanged. ``step`` before the first
+``reset`` raises RuntimeError; actions must be a dict ``{agent: action}`` (TypeError
+otherwise) of real numbers (complex values raise ValueError, never truncated).
+
 Infos (per agent, every step)
 -----------------------------
 ``pos`` true position (m; the estimate on backends without ground truth), ``est_pos``,
@@ -91,6 +101,7 @@ import math
 import sys
 import types
 import warnings
+from collections.abc import Mapping
 
 import numpy as np
 from gymnasium import spaces
@@ -334,8 +345,14 @@ class CrazyflieMapfEnv(ParallelEnv):
     def step(self, actions: dict):
         """PettingZoo step: send the live agents' actions, advance ``1 / control_hz`` s; returns
         (obs, rewards, terminations, truncations, infos)."""
-        if not self.agents:
-            raise RuntimeError("step() called with no live agents: call reset()")
+        if self.np_random is None:
+            raise RuntimeError("step() called before reset()")
+        if not isinstance(actions, Mapping):
+            raise TypeError(
+                f"step(): actions must be a dict {{agent: action}}, got {type(actions).__name__}"
+            )
+        if not self.agents:  # every agent has left: nothing happens (module docstring)
+            return {}, {}, {}, {}, {}
         live = self.agents
         ids = [self._index[a] for a in live]
         for a in actions:
@@ -344,10 +361,7 @@ class CrazyflieMapfEnv(ParallelEnv):
         missing = [a for a in live if a not in actions]
         if missing:
             raise ValueError(f"step(): no action for live agents {missing}")
-        try:
-            raw = np.asarray([actions[a] for a in live], dtype=float)
-        except (TypeError, ValueError) as err:
-            raise ValueError(f"step(): actions must be arrays of numbers: {err}") from err
+        raw = act.as_action_array([actions[a] for a in live], live)
         d = len(self._act_low)
         if raw.shape != (len(live), d):
             raise ValueError(

@@ -233,3 +233,57 @@ def test_bad_actions_raise_unless_clipped():
     clipped.step(acts)
     cmd = clipped.unwrapped.command_log["cf_1"][-1][1]
     assert cmd.x == pytest.approx(2.0)
+
+
+def test_hostile_actions_get_clear_errors():
+    env = mapf_envs.parallel_env(action="velocity", **FAST)
+    with pytest.raises(RuntimeError, match="before reset"):
+        env.step({a: np.zeros(4) for a in env.possible_agents})
+    env.reset(seed=0)
+    with pytest.raises(TypeError, match="dict"):
+        env.step([np.zeros(4) for _ in env.agents])
+    with pytest.raises(ValueError, match=r"cf_0.*real numbers.*complex"):
+        env.step({a: np.zeros(4) + 0.1j for a in env.agents})
+    env.step({a: [0.0, 0.0, 0.0, 0.0] for a in env.agents})  # lists of numbers are fine
+
+
+def test_stepping_with_every_agent_gone_does_nothing():
+    env = mapf_envs.parallel_env(action="velocity", max_cycles=2, **FAST)
+    env.reset(seed=0)
+    zero = {a: np.zeros(4) for a in env.possible_agents}
+    env.step(zero)
+    *_, trunc, _ = env.step(zero)
+    assert all(trunc.values()) and env.agents == []
+    t = env.unwrapped.plan_time
+    assert env.step(zero) == ({}, {}, {}, {}, {})
+    assert env.unwrapped.plan_time == t
+
+
+# Digests of 40 steps (observations, rewards, terminations, truncations, true tracking
+# errors) of arena-1 flown by the built-in plan follower, taken before the observation code
+# was shared with the vector env: the refactor must not change one bit.
+PINNED = {
+    ("velocity", "hover"): "793e6a4e325523d1",
+    ("position", "floor"): "54ba156c54fab6e1",
+    ("goto", "hover"): "11f13f3ce638dc73",
+}
+
+
+@pytest.mark.parametrize("action,start", sorted(PINNED))
+def test_outputs_are_pinned_bit_for_bit(action, start):
+    import hashlib
+
+    env = mapf_envs.parallel_env(scenario="arena-1", action=action, physics="numpy", start=start)
+    h = hashlib.sha256()
+    obs, _ = env.reset(seed=3)
+    for a in env.possible_agents:
+        h.update(obs[a].tobytes())
+    for _ in range(40):
+        obs, rew, term, trunc, infos = env.step(env.unwrapped.reference_actions())
+        for a in sorted(obs):
+            h.update(obs[a].tobytes())
+            h.update(np.float64(rew[a]).tobytes())
+            h.update(bytes([term[a], trunc[a]]))
+            h.update(np.float64(infos[a]["tracking_error_true"]).tobytes())
+    env.close()
+    assert h.hexdigest()[:16] == PINNED[(action, start)]

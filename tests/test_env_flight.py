@@ -75,44 +75,23 @@ def test_sb3_ppo_on_single_agent_env():
     assert env.action_space.contains(action)
 
 
-def _black_death():
-    """SuperSuit 3.11's black_death ends the episode only when every agent is terminated
-    AND truncated (``(terminations & truncations).all()``), so a truncation alone steps
-    an env with no agents left; this subclass ends it when the env has no agents."""
-    import numpy as np
-    from supersuit.multiagent_wrappers.black_death import black_death_par
-
-    class BlackDeath(black_death_par):
-        def step(self, actions):
-            live = {a: actions[a] for a in self.env.agents}
-            obs, rews, terms, truncs, infos = self.env.step(live)
-            done = not self.env.agents
-            zero = {a: np.zeros_like(self.observation_space(a).low) for a in self.agents}
-            out_obs = {**zero, **obs}
-            out_rew = {a: rews.get(a, 0.0) for a in self.agents}
-            out_info = {a: infos.get(a, {}) for a in self.agents}
-            dones = dict.fromkeys(self.agents, done)
-            if done:
-                self.agents.clear()
-            return out_obs, out_rew, dones, dones, out_info
-
-    return BlackDeath
-
-
 def test_sb3_ppo_through_supersuit():
+    """PettingZoo's SB3 tutorial chain, verbatim: no wrapper of ours (episodes end by
+    truncation and, with max_cycles=40, often; black_death needs the empty step)."""
     ss = pytest.importorskip("supersuit")
-    _BlackDeath = _black_death()
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor
 
     par = mapf_envs.parallel_env(
         scenario="arena-1", physics="numpy", start="hover", normalize_actions=True,
-        clip_actions=True, max_cycles=100,
+        clip_actions=True, max_cycles=40,
     )  # fmt: skip
-    par = _BlackDeath(par)
+    par = ss.black_death_v3(par)
     v = ss.pettingzoo_env_to_vec_env_v1(par)
-    v = ss.concat_vec_envs_v1(v, 1, num_cpus=0, base_class="stable_baselines3")
-    model = PPO("MlpPolicy", VecMonitor(v), n_steps=256, batch_size=128, n_epochs=1,
-                device="cpu", verbose=0)  # fmt: skip
+    v = ss.concat_vec_envs_v1(v, 2, num_cpus=0, base_class="stable_baselines3")
+    v = VecMonitor(v)
+    model = PPO("MlpPolicy", v, n_steps=128, batch_size=128, n_epochs=1, device="cpu",
+                verbose=0)  # fmt: skip
     model.learn(total_timesteps=1536)
+    assert len(model.ep_info_buffer) >= 6  # several episodes ended and were reset
     v.close()
