@@ -62,6 +62,10 @@ from mapf_envs.commands import (
     VelocitySetpoint,
 )
 from mapf_envs.sim.firmware import (
+    F_EVENT_TIME,
+    F_PLAN_T0,
+    F_SP_TIME,
+    F_TRAJ_T0,
     MOTOR_POSITIONS,
     MOTOR_SPIN,
     Firmware,
@@ -395,6 +399,18 @@ def pybullet_absorb_prepare_bundle(b, more, pb_step, step, u, noise) -> tuple[in
 # ----------------------------------------------------------------------------------------
 
 
+def _copy_rows(dst: object, src: object, rows: slice, n: int, per: int) -> None:
+    """Copy into ``dst``'s per-drone arrays (first axis ``n``) the rows of ``src``'s arrays
+    of the same name (first axis ``per``), in place (kernels hold the arrays)."""
+    for name, a in vars(dst).items():
+        b = getattr(src, name, None)
+        if (
+            isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.ndim >= 1
+            and a.shape[0] == n and b.shape == (per, *a.shape[1:])
+        ):  # fmt: skip
+            a[rows] = b
+
+
 def default_starts(n: int, hovering: bool, spacing: float = 0.5) -> np.ndarray:
     """A row along x: drone i at (spacing (i + 1), spacing, 0), or z = 0.5 m if hovering."""
     starts = np.zeros((n, 3))
@@ -412,7 +428,11 @@ class Fleet:
         physics: ``"numpy"`` (numba, fused loop) or ``"pybullet"``.
         rate_hz: physics and firmware tick rate (default 500 Hz).
         localization: ``"lps"`` (Loco positioning model, ``lps``) or ``"perfect"``.
-        seed: seed of the one ``numpy.random.Generator`` all noise comes from.
+        seed: seed of the one ``numpy.random.Generator`` all noise comes from; or one
+            seed per world (a sequence of ``n_worlds`` ints): world w then draws its
+            initial positioning state and its slice of every noise draw from its own
+            Generator, exactly what a one-world ``Fleet(seed=seed[w])`` of the same drones
+            would draw (see :meth:`reset_worlds`, :meth:`load_worlds`).
         starts: (N, 3) m start positions (default: :func:`default_starts`). Drones on the
             floor rest with their centre at half the collision height (0.0125 m).
         obstacles: (M, 2, 3) axis-aligned boxes (min corner, max corner), m.
@@ -481,7 +501,8 @@ class Fleet:
                 f"lps.update_hz ({lps.update_hz}) must divide rate_hz ({self.rate_hz})"
             )
         self._spu = int(round(spu))
-        self.rng = np.random.default_rng(seed)
+        self._world_rngs = self._per_world_rngs(seed)
+        self.rng = np.random.default_rng(seed) if self._world_rngs is None else None
 
         per_world = n // self.n_worlds
         if starts is None:
@@ -492,6 +513,7 @@ class Fleet:
         if hovering and np.any(starts[:, 2] <= self.params.collision_height):
             raise ValueError("hovering=True needs starts above the floor")
 
+        self._obstacles, self._arena = obstacles, arena
         common = dict(
             rate_hz=self.rate_hz,
             params=self.params,
@@ -519,7 +541,7 @@ class Fleet:
         self._fw = self.firmware.state_arrays()
 
         self._lps_consts = pack_config(lps)
-        self._lps = LpsState.stationary(n, lps, self.rng)
+        self._lps = self._stationary_lps(lps)
         self._err_vel = np.zeros((n, 3))
         self._est = np.zeros((n, 12))
         write_estimate(
@@ -534,6 +556,126 @@ class Fleet:
         self.steps = 0
         self._closed = False
         self._pb_bundle: tuple[tuple, PyBulletBundle] | None = None
+
+    # ------------------------------------------------------------------ per-world seeds
+    def _per_world_rngs(self, seed) -> list[np.random.Generator] | None:
+        """One Generator per world when ``seed`` is a sequence of ``n_worlds`` seeds, else
+        None (one Generator for the whole fleet)."""
+        if seed is None or isinstance(seed, (int, np.integer)):
+            return None
+        seeds = list(seed)
+        if len(seeds) != self.n_worlds:
+            raise ValueError(
+                f"seed: expected one seed per world ({self.n_worlds}), got {len(seeds)}"
+            )
+        for v in seeds:
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer))):
+                raise ValueError(f"seed: each world's seed must be an int or None, got {v!r}")
+        return [np.random.default_rng(v) for v in seeds]
+
+    def _world_slice(self, w: int) -> slice:
+        per = self.n // self.n_worlds
+        return slice(w * per, (w + 1) * per)
+
+    def _stationary_lps(self, lps: LpsConfig) -> LpsState:
+        """The initial positioning state: from the fleet's Generator, or world by world from
+        the worlds' Generators (what one-world fleets would draw)."""
+        if self._world_rngs is None:
+            return LpsState.stationary(self.n, lps, self.rng)
+        per = self.n // self.n_worlds
+        parts = [LpsState.stationary(per, lps, r) for r in self._world_rngs]
+        return LpsState(
+            *(np.concatenate([getattr(p, f) for p in parts]) for f in LpsState.__dataclass_fields__)
+        )
+
+    def _draw_noise(self, n_upd: int) -> np.ndarray:
+        """(n_upd, N, N_NOISE) standard normals for the next block: from the fleet's
+        Generator, or each world's slice from its own Generator."""
+        if self._world_rngs is None:
+            return self.rng.standard_normal((n_upd, self.n, N_NOISE))
+        per = self.n // self.n_worlds
+        out = np.empty((n_upd, self.n, N_NOISE))
+        for w, r in enumerate(self._world_rngs):
+            out[:, w * per : (w + 1) * per] = r.standard_normal((n_upd, per, N_NOISE))
+        return out
+
+    def one_world_options(self) -> dict:
+        """The constructor options (except drones, starts, seed, hovering) of a one-world
+        fleet like each of this fleet's worlds: what :meth:`reset_worlds` builds."""
+        return dict(
+            n_drones=self.n // self.n_worlds, physics=self.physics_name, rate_hz=self.rate_hz,
+            obstacles=self._obstacles, arena=self._arena, effects=self.effects,
+            params=self.params, lps=self.lps, firmware=self.firmware.config,
+            limits=self.limits,
+        )  # fmt: skip
+
+    def reset_worlds(self, worlds, starts: np.ndarray, seeds, hovering: bool) -> None:
+        """Start the worlds ``worlds`` (ints) afresh at the current time, the others
+        untouched: each as a new one-world fleet seeded ``seeds[j]`` with its drones at
+        ``starts[j]`` ((len(worlds), n_per_world, 3) m), hovering there (rotors at hover
+        speed, the high-level commander holding) or on the floor below them, motors off.
+        World ``worlds[j]`` then draws its noise from that seed's Generator (needs a fleet
+        built with one seed per world)."""
+        worlds = [int(w) for w in worlds]
+        starts = np.asarray(starts, dtype=float)
+        per = self.n // self.n_worlds
+        if starts.shape != (len(worlds), per, 3):
+            raise ValueError(
+                f"reset_worlds: starts must have shape ({len(worlds)}, {per}, 3), got "
+                f"{starts.shape}"
+            )
+        if len(seeds) != len(worlds):
+            raise ValueError(f"reset_worlds: {len(worlds)} worlds but {len(seeds)} seeds")
+        opts = self.one_world_options()
+        sources = [
+            Fleet(**opts, seed=seeds[j], starts=starts[j], hovering=hovering)
+            for j in range(len(worlds))
+        ]
+        self.load_worlds(worlds, sources)
+
+    def load_worlds(self, worlds, sources: list[Fleet], adopt_clock: bool = False) -> None:
+        """Copy one-world fleets into the worlds ``worlds``: every per-drone state (body,
+        contacts, positioning, firmware, estimate, motor commands) and the source's
+        Generator (the world draws its noise from it from now on), the other worlds
+        untouched. The sources' firmware clocks (setpoint, plan, trajectory and event
+        times) are shifted to this fleet's time, so a source stepped elsewhere (a take-off
+        flown ahead) continues here as it would have. ``adopt_clock``: instead, this
+        fleet's clock jumps to the first source's (before the first step only), which
+        makes that world's continuation bit-identical to the source's own."""
+        if self._world_rngs is None:
+            raise ValueError("load_worlds: the fleet needs one seed per world (seed=[...])")
+        if self.physics_name != "numpy":
+            raise ValueError("load_worlds: physics='numpy' only")
+        per = self.n // self.n_worlds
+        if adopt_clock and sources:
+            if self.steps != 0:
+                raise ValueError("load_worlds(adopt_clock=True) only before the first step")
+            self.steps = sources[0].steps
+            self.physics.steps = sources[0].physics.steps
+        for w, src in zip(worlds, sources, strict=True):
+            if not 0 <= w < self.n_worlds:
+                raise ValueError(f"load_worlds: world {w} not in 0..{self.n_worlds - 1}")
+            if src.n != per or src.n_worlds != 1 or src.physics_name != "numpy":
+                raise ValueError(f"load_worlds: a source must be a one-world numpy fleet of {per}")
+            rows = self._world_slice(w)
+            for dst_obj, src_obj in self._state_holders(src):
+                _copy_rows(dst_obj, src_obj, rows, self.n, per)
+            shift = self.time - src.time
+            if shift != 0.0:
+                f = self.firmware._fw_f
+                for col in (F_SP_TIME, F_PLAN_T0, F_TRAJ_T0, F_EVENT_TIME):
+                    f[rows, col] += shift
+            fw, sfw = self.firmware, src.firmware
+            fw._trajs[rows] = [dict(t) for t in sfw._trajs]
+            self._world_rngs[w] = src._world_rngs[0] if src._world_rngs else src.rng
+
+    def _state_holders(self, src: Fleet) -> list[tuple[object, object]]:
+        """(this fleet's, the source's) objects whose per-drone arrays make the state."""
+        return [
+            (self, src), (self.physics, src.physics), (self.physics.state, src.physics.state),
+            (self.physics.contacts, src.physics.contacts), (self._lps, src._lps),
+            (self.firmware, src.firmware),
+        ]  # fmt: skip
 
     # ------------------------------------------------------------------ properties
     @property
@@ -692,7 +834,7 @@ class Fleet:
         if not self.lps.perfect:
             n_upd = (self.steps + k - 1) // self._spu - (self.steps - 1) // self._spu
         if n_upd:
-            noise = self.rng.standard_normal((n_upd, self.n, N_NOISE))
+            noise = self._draw_noise(n_upd)
         else:  # draw nothing: the stream must not depend on how time is cut into calls
             noise = np.zeros((1, self.n, N_NOISE))
         if self.physics_name == "numpy":
