@@ -112,7 +112,7 @@ from mapf_envs import actions as act
 from mapf_envs import observations as ob
 from mapf_envs.backend import Backend, SimBackend, take_off
 from mapf_envs.commands import Command
-from mapf_envs.metrics import FlightLog, min_separation
+from mapf_envs.metrics import FlightLog
 from mapf_envs.rewards import RewardWeights, step_rewards
 from mapf_envs.scenarios import DEFAULT_SCENARIO, Scenario, get_scenario, plan_scenario
 from planners.ccbs import CCBSConfig
@@ -222,6 +222,7 @@ class CrazyflieMapfEnv(ParallelEnv):
         self.n = sc.n_agents
         self.plan = plan_scenario(sc, self.planner_config)  # raises PlanningError early
         self._table = ob.ReferenceTable.from_plan(self.plan)
+        self._tables = ob.WorldTables.from_plans([self.plan])
         self._arrival = np.array([self.plan.arrival_time(i) for i in range(self.n)])
         self._goal = np.array([self.plan.goal(i) for i in range(self.n)])
         self._radius = np.array([s.radius for s in sc.shapes])
@@ -319,7 +320,11 @@ class CrazyflieMapfEnv(ParallelEnv):
         if seed is not None or self.np_random is None:
             self.np_random, _ = seeding.np_random(seed)
         fleet_seed = int(self.np_random.integers(2**31 - 1))
-        self.plan = plan_scenario(self.scenario, self.planner_config)  # cached
+        plan = plan_scenario(self.scenario, self.planner_config)  # cached
+        if plan is not self.plan:
+            self.plan = plan
+            self._table = ob.ReferenceTable.from_plan(plan)
+            self._tables = ob.WorldTables.from_plans([plan])
         starts = self.scenario.start_positions()
         if start == "hover":
             self.backend.reset(starts, True, fleet_seed)
@@ -445,36 +450,35 @@ class CrazyflieMapfEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ observing
     def _observe(self, t: float) -> dict:
-        """Everything of one instant for all drones, as arrays (one op per quantity)."""
+        """Everything of one instant for all drones, as arrays (:func:`~mapf_envs.
+        observations.observe_worlds` over this one world: the vector env's numbers)."""
         est = self.backend.estimate()
         truth = self.backend.truth()
         status = self.backend.status()
-        ref_pos, ref_vel = self._table.at(t)
-        rpy = ob.quat_to_rpy(est.quat)
-        ttg = np.maximum(self._arrival - t, 0.0)
-        flat = ob.build_observations(est.pos, est.vel, rpy, ref_pos, ref_vel, self._goal, ttg,
-                                     self.k_nearest, self._obs_low, self._obs_high)  # fmt: skip
-        error = np.linalg.norm(est.pos - ref_pos, axis=1)
-        error_true = np.linalg.norm(truth.pos - ref_pos, axis=1)
-        sep = min_separation(truth.pos, self._radius, self._height)
         crashed = np.asarray(status.crashed, dtype=bool)
+        f = ob.observe_worlds(
+            est.pos[None], est.vel[None], est.quat[None], truth.pos[None], crashed[None],
+            np.array([t]), self._tables, self._radius, self._height, self.k_nearest,
+            self._obs_low, self._obs_high, self._alive[None], self._reached[None],
+            self.goal_tolerance, self.goal_window,
+        )  # fmt: skip
         new_crash = crashed & self._alive
         if new_crash.any():
             self._crash_time[new_crash] = t
-        at_goal = np.linalg.norm(est.pos - self._goal, axis=1) < self.goal_tolerance
-        on_time = np.abs(t - self._arrival) <= self.goal_window
-        reached_now = at_goal & on_time & ~self._reached & ~crashed & self._alive
+        reached_now = f.reached_now[0]
         self._reached |= reached_now
         self._last_est_pos = est.pos
         self._last_true_pos = truth.pos
         self._log_t.append(t)
         self._log_est.append(est.pos)
         self._log_true.append(truth.pos)
+        sep = f.sep[0]
         return {
-            "flat": flat, "est_pos": est.pos, "true_pos": truth.pos, "ref_pos": ref_pos,
-            "ref_vel": ref_vel, "error": error, "error_true": error_true, "sep": sep,
-            "violation": sep < 1.0, "crashed": crashed, "crash_reason": status.crash_reason,
-            "reached_now": reached_now, "t": t,
+            "flat": f.flat[0], "est_pos": est.pos, "true_pos": truth.pos,
+            "ref_pos": f.ref_pos[0], "ref_vel": f.ref_vel[0], "error": f.error[0],
+            "error_true": f.error_true[0], "sep": sep, "violation": f.violation[0],
+            "crashed": crashed, "crash_reason": status.crash_reason, "reached_now": reached_now,
+            "t": t,
         }  # fmt: skip
 
     def _obs_dict(self, frame: dict, names: list[str]) -> dict:

@@ -26,6 +26,11 @@ Neighbours are all other drones of the scenario (crashed ones too: they are stil
 
 :class:`ReferenceTable` samples every agent's plan at one time in one array op (the same
 values as :meth:`planners.plan.Plan.position` / ``velocity``).
+
+:func:`observe_worlds` computes everything of one instant (observations, tracking errors,
+separations, crashes, goal flags) for B worlds of N drones at once, arrays (B, N, ...);
+the ParallelEnv calls it with B = 1 and the vector env with its worlds, so both give the
+same numbers to the last bit.
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mapf_envs.metrics import _min_separation
 from planners.jitcache import njit
 from planners.plan import Plan
 
@@ -188,11 +194,13 @@ def split_observation(flat: np.ndarray, k: int) -> dict[str, np.ndarray]:
 
 
 @njit(cache=True)
-def _table_at(times, pos, vel, t):
+def _table_rows(times, pos, vel, t_rows):
+    """Row i of the table sampled at its own time ``t_rows[i]`` (s)."""
     n, k = times.shape
     out_p = np.empty((n, 3))
     out_v = np.empty((n, 3))
     for i in range(n):
+        t = t_rows[i]
         idx = -1
         for j in range(k):
             if times[i, j] <= t:
@@ -246,7 +254,7 @@ class ReferenceTable:
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Reference positions (N, 3) m and velocities (N, 3) m/s at plan time t (s)."""
-        return _table_at(self.times, self.pos, self.vel, float(t))
+        return _table_rows(self.times, self.pos, self.vel, np.full(len(self.times), float(t)))
 
     def segment_end(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """End waypoint of the current segment: positions (N, 3) m and times (N,) s (the
@@ -255,3 +263,137 @@ class ReferenceTable:
         j = np.clip(idx + 1, 0, self.times.shape[1] - 1)
         rows = np.arange(len(j))
         return self.pos[rows, j], self.times[rows, j]
+
+
+# ---------------------------------------------------------------------- B worlds at once
+@dataclass(frozen=True)
+class WorldTables:
+    """The plans of B worlds of N agents, padded to one length K: ``times`` (B, N, K) s,
+    ``pos`` / ``vel`` (B, N, K, 3) m, m/s (as :class:`ReferenceTable`), ``goal`` (B, N, 3)
+    m, ``arrival`` (B, N) s (planned arrival times)."""
+
+    times: np.ndarray
+    pos: np.ndarray
+    vel: np.ndarray
+    goal: np.ndarray
+    arrival: np.ndarray
+
+    @classmethod
+    def from_plans(cls, plans: list[Plan], k: int | None = None) -> WorldTables:
+        """Stack the plans of B worlds (each of N agents); ``k`` pads to at least k waypoints."""
+        tabs = [ReferenceTable.from_plan(p) for p in plans]
+        k = max([k or 0] + [t.times.shape[1] for t in tabs])
+        b, n = len(plans), plans[0].n_agents
+        out = cls(
+            np.empty((b, n, k)), np.empty((b, n, k, 3)), np.zeros((b, n, k, 3)),
+            np.empty((b, n, 3)), np.empty((b, n)),
+        )  # fmt: skip
+        for w, (p, t) in enumerate(zip(plans, tabs)):
+            out.set_world(w, p, t)
+        return out
+
+    def set_world(self, w: int, plan: Plan, table: ReferenceTable | None = None) -> None:
+        """Write world ``w``'s plan into the stack (in place; its waypoint count must fit)."""
+        t = table or ReferenceTable.from_plan(plan)
+        k = t.times.shape[1]
+        if k > self.times.shape[2] or plan.n_agents != self.times.shape[1]:
+            raise ValueError(f"world {w}: plan of {plan.n_agents} agents x {k} waypoints does "
+                             f"not fit {self.times.shape[1:]}")  # fmt: skip
+        self.times[w, :, :k] = t.times
+        self.times[w, :, k:] = t.times[:, -1:]
+        self.pos[w, :, :k] = t.pos
+        self.pos[w, :, k:] = t.pos[:, -1:]
+        self.vel[w] = 0.0
+        self.vel[w, :, :k] = t.vel
+        self.goal[w] = [plan.goal(i) for i in range(plan.n_agents)]
+        self.arrival[w] = [plan.arrival_time(i) for i in range(plan.n_agents)]
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One instant of B worlds of N drones (arrays (B, N, ...)): ``flat`` observations
+    (B, N, D) float32; positions (m) ``est_pos``, ``true_pos``, ``ref_pos``; ``ref_vel``
+    m/s; ``error`` / ``error_true`` (m, estimate / truth vs plan); ``sep`` (normalised min
+    separation); ``violation`` (sep < 1); ``crashed``; ``reached_now`` (the on-time goal
+    reached at this instant, for the first time)."""
+
+    flat: np.ndarray
+    est_pos: np.ndarray
+    true_pos: np.ndarray
+    ref_pos: np.ndarray
+    ref_vel: np.ndarray
+    error: np.ndarray
+    error_true: np.ndarray
+    sep: np.ndarray
+    violation: np.ndarray
+    crashed: np.ndarray
+    reached_now: np.ndarray
+
+
+@njit(cache=True)
+def _worlds_nearest_and_separation(pos, vel, true_pos, k, radius, height):
+    b, n = pos.shape[0], pos.shape[1]
+    rel_p = np.zeros((b, n, k, 3))
+    rel_v = np.zeros((b, n, k, 3))
+    sep = np.empty((b, n))
+    for w in range(b):
+        p, v = _k_nearest(pos[w], vel[w], k)
+        rel_p[w] = p
+        rel_v[w] = v
+        sep[w] = _min_separation(true_pos[w], radius, height)
+    return rel_p, rel_v, sep
+
+
+def observe_worlds(
+    est_pos: np.ndarray,
+    est_vel: np.ndarray,
+    quat: np.ndarray,
+    true_pos: np.ndarray,
+    crashed: np.ndarray,
+    t: np.ndarray,
+    tables: WorldTables,
+    radius: np.ndarray,
+    height: np.ndarray,
+    k: int,
+    low: np.ndarray,
+    high: np.ndarray,
+    alive: np.ndarray,
+    reached: np.ndarray,
+    goal_tolerance: float,
+    goal_window: float,
+) -> Frame:
+    """One instant of B worlds: estimates ``est_pos``, ``est_vel`` (B, N, 3) m, m/s,
+    ``quat`` (B, N, 4), true positions (B, N, 3) m, ``crashed`` (B, N) bool, plan times
+    ``t`` (B,) s; ``radius``, ``height`` (N,) m of the protection cylinders; ``alive`` and
+    ``reached`` (B, N) bool the agents still flying and those that earned the goal bonus
+    (not modified). Observations saturate at (low, high)."""
+    b, n = est_pos.shape[0], est_pos.shape[1]
+    ref_p, ref_v = _table_rows(
+        tables.times.reshape(b * n, -1), tables.pos.reshape(b * n, -1, 3),
+        tables.vel.reshape(b * n, -1, 3), np.repeat(np.asarray(t, dtype=float), n),
+    )  # fmt: skip
+    ref_pos, ref_vel = ref_p.reshape(b, n, 3), ref_v.reshape(b, n, 3)
+    rpy = _quat_to_rpy(np.ascontiguousarray(quat.reshape(b * n, 4), dtype=np.float64))
+    tcol = np.asarray(t, dtype=float)[:, None]
+    ttg = np.maximum(tables.arrival - tcol, 0.0)
+    nbr_p, nbr_v, sep = _worlds_nearest_and_separation(
+        np.ascontiguousarray(est_pos, dtype=np.float64),
+        np.ascontiguousarray(est_vel, dtype=np.float64),
+        np.ascontiguousarray(true_pos, dtype=np.float64), k,
+        np.asarray(radius, dtype=np.float64), np.asarray(height, dtype=np.float64),
+    )  # fmt: skip
+    flat = np.concatenate(
+        [est_pos, est_vel, rpy.reshape(b, n, 3), ref_pos, ref_vel, tables.goal,
+         ttg[:, :, None], nbr_p.reshape(b, n, -1), nbr_v.reshape(b, n, -1)],
+        axis=2,
+    )  # fmt: skip
+    np.clip(flat, low, high, out=flat)
+    error = np.linalg.norm(est_pos - ref_pos, axis=2)
+    error_true = np.linalg.norm(true_pos - ref_pos, axis=2)
+    at_goal = np.linalg.norm(est_pos - tables.goal, axis=2) < goal_tolerance
+    on_time = np.abs(tcol - tables.arrival) <= goal_window
+    reached_now = at_goal & on_time & ~reached & ~crashed & alive
+    return Frame(
+        flat.astype(np.float32), est_pos, true_pos, ref_pos, ref_vel, error, error_true, sep,
+        sep < 1.0, crashed, reached_now,
+    )  # fmt: skip
