@@ -4,6 +4,7 @@
 import mapf_envs
 mapf_envs.scenarios()                          # {name: one-line description}
 env = mapf_envs.parallel_env(scenario="arena-1", action="position")   # ParallelEnv
+venv = mapf_envs.vector_env(64, scenario="arena-1", action="velocity")  # gymnasium VectorEnv
 aec = mapf_envs.env(render_mode="rgb_array")   # AEC (order enforcing); raw_env: unwrapped
 sc = mapf_envs.get_scenario("random-3")        # a Scenario record
 ```
@@ -35,6 +36,7 @@ __all__ = [
     "parallel_env",
     "raw_env",
     "scenarios",
+    "vector_env",
 ]
 
 
@@ -57,6 +59,16 @@ def raw_env(**options):
     from mapf_envs import crazyflie_mapf_v0
 
     return crazyflie_mapf_v0.raw_env(**options)
+
+
+def vector_env(num_worlds: int, scenario="arena-1", action: str = "position",
+               physics: str = "numpy", **env_options):  # fmt: skip
+    """``num_worlds`` worlds of the ParallelEnv as one gymnasium VectorEnv of agent slots,
+    all drones in one batched fleet (:mod:`mapf_envs.vector`)."""
+    from mapf_envs.vector import vector_env as _vector_env
+
+    return _vector_env(num_worlds, scenario=scenario, action=action, physics=physics,
+                       **env_options)  # fmt: skip
 
 
 def scenarios() -> dict[str, str]:

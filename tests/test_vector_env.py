@@ -4,9 +4,11 @@ like it would do, bit for bit (numpy physics)."""
 
 from __future__ import annotations
 
+import gymnasium
 import numpy as np
 import pytest
 
+import mapf_envs
 from mapf_envs.commands import GoTo, Takeoff, VelocitySetpoint
 from mapf_envs.sim import Fleet
 
@@ -112,3 +114,137 @@ def test_per_world_seeds_are_checked():
         Fleet(6, physics="numpy", seed=[1, 2, 3], n_worlds=2)
     with pytest.raises(ValueError, match="one seed per world"):
         Fleet(6, physics="numpy", seed=1, n_worlds=2).load_worlds([0], [])
+
+
+# ---------------------------------------------------------------------- the vector env
+
+
+def _world0_matches_parallel_env(action: str, start: str, steps: int, **kw) -> None:
+    par = mapf_envs.parallel_env(scenario="arena-1", action=action, physics="numpy",
+                                 start=start, **kw)  # fmt: skip
+    venv = mapf_envs.vector_env(3, scenario="arena-1", action=action, start=start, **kw)
+    n = par.unwrapped.n
+    po, _ = par.reset(seed=4)
+    vo, vinfo = venv.reset(seed=4)
+    names = par.possible_agents
+    np.testing.assert_array_equal(vo[:n], np.stack([po[a] for a in names]))
+    assert vinfo["live"].all() and list(vinfo["world"][: n + 1]) == [0] * n + [1]
+    for _ in range(steps):
+        pa = par.unwrapped.reference_actions()
+        va = venv.reference_actions()
+        np.testing.assert_array_equal(va[:n], np.stack([pa[a] for a in names]))
+        va[n:] = venv.single_action_space.sample()  # other worlds fly anything
+        po, pr, pt, ptr, pinf = par.step(pa)
+        vo, vr, vt, vtr, vinf = venv.step(va)
+        np.testing.assert_array_equal(vo[:n], np.stack([po[a] for a in names]))
+        np.testing.assert_array_equal(vr[:n], [pr[a] for a in names])
+        np.testing.assert_array_equal(vt[:n], [pt[a] for a in names])
+        np.testing.assert_array_equal(vtr[:n], [ptr[a] for a in names])
+        np.testing.assert_array_equal(
+            vinf["tracking_error_true"][:n], [pinf[a]["tracking_error_true"] for a in names]
+        )
+    venv.close()
+    par.close()
+
+
+@pytest.mark.parametrize("action", ["velocity", "position"])
+def test_world_0_reproduces_parallel_env_hovering(action):
+    _world0_matches_parallel_env(action, "hover", 60, clip_actions=True)
+
+
+def test_world_0_reproduces_parallel_env_after_take_off():
+    _world0_matches_parallel_env("position", "floor", 30, clip_actions=True)
+
+
+def test_world_i_is_seeded_s_plus_i():
+    venv = mapf_envs.vector_env(3, scenario="arena-1", action="velocity", start="hover")
+    par = mapf_envs.parallel_env(scenario="arena-1", action="velocity", physics="numpy",
+                                 start="hover")  # fmt: skip
+    vo, _ = venv.reset(seed=10)
+    po, _ = par.reset(seed=12)
+    n = par.unwrapped.n
+    np.testing.assert_array_equal(vo[2 * n :], np.stack([po[a] for a in par.possible_agents]))
+    again, _ = venv.reset(seed=10)
+    np.testing.assert_array_equal(again, vo)
+    other, _ = venv.reset(seed=11)
+    np.testing.assert_array_equal(other[:n], vo[n : 2 * n])
+    venv.close()
+
+
+def test_spaces_and_batch_shapes():
+    venv = mapf_envs.vector_env(4, scenario="arena-1", action="velocity", start="hover",
+                                normalize_actions=True)  # fmt: skip
+    par = mapf_envs.parallel_env(scenario="arena-1", action="velocity", physics="numpy",
+                                 start="hover", normalize_actions=True)  # fmt: skip
+    a0 = par.possible_agents[0]
+    assert isinstance(venv, gymnasium.vector.VectorEnv)
+    assert venv.num_envs == 4 * par.unwrapped.n
+    assert venv.single_observation_space == par.observation_space(a0)
+    assert venv.single_action_space == par.action_space(a0)
+    assert venv.action_space.shape == (venv.num_envs, 4)
+    obs, infos = venv.reset(seed=0)
+    assert venv.observation_space.contains(obs)
+    obs, rew, term, trunc, infos = venv.step(venv.action_space.sample())
+    assert obs.shape == venv.observation_space.shape and obs.dtype == np.float32
+    assert rew.shape == term.shape == trunc.shape == (venv.num_envs,)
+    assert term.dtype == trunc.dtype == np.bool_
+    for key in ("live", "world", "agent", "tracking_error", "plan_time", "crashed"):
+        assert infos[key].shape == (venv.num_envs,)
+    with pytest.raises(ValueError, match="shape"):
+        venv.step(np.zeros((3, 4)))
+    with pytest.raises(ValueError, match="real numbers"):
+        venv.step(np.zeros((venv.num_envs, 4)) + 1j)
+    with pytest.raises(ValueError, match="outside"):
+        venv.step(np.full((venv.num_envs, 4), 3.0))
+    venv.close()
+
+
+def test_autoreset_same_step_per_world():
+    venv = mapf_envs.vector_env(2, scenario="arena-1", action="velocity", start="hover",
+                                max_cycles=5)  # fmt: skip
+    n = venv.n
+    obs, _ = venv.reset(seed=0)
+    zero = np.zeros((venv.num_envs, 4))
+    for _ in range(4):
+        obs, _, term, trunc, infos = venv.step(zero)
+        assert not trunc.any() and "final_obs" not in infos
+    obs, _, term, trunc, infos = venv.step(zero)
+    assert trunc.all() and not term.any()
+    assert infos["_final_obs"].all()
+    # the returned observations start the next episode (plan time 0) and are not the final ones
+    assert np.all(infos["plan_time"] == 0.0) and infos["live"].all()
+    assert not np.array_equal(obs, infos["final_obs"])
+    assert venv.stats()["episodes"] == 4
+    obs, _, _, trunc, infos = venv.step(zero)
+    assert not trunc.any() and np.allclose(infos["plan_time"], venv.dt)
+    venv.close()
+    assert n == 3
+
+
+def test_a_crashed_slot_is_dead_until_its_world_resets():
+    venv = mapf_envs.vector_env(2, scenario="arena-1", action="velocity", start="hover",
+                                clip_actions=True)  # fmt: skip
+    n = venv.n
+    venv.reset(seed=0)
+    act = np.zeros((venv.num_envs, 4))
+    act[n + 1] = [0.0, 0.0, 1.0, 0.0]  # world 1, agent 1 climbs out of the arena
+    seen_term = False
+    for _ in range(150):
+        obs, rew, term, trunc, infos = venv.step(act)
+        if term[n + 1]:
+            seen_term = True
+            continue
+        if seen_term:
+            assert not infos["live"][n + 1] and rew[n + 1] == 0.0 and not term[n + 1]
+            assert np.all(obs[n + 1] == 0.0) and infos["live"][:n].all()
+            break
+    assert seen_term
+    venv.close()
+
+
+def test_sampled_scenarios_must_share_the_batch():
+    with pytest.raises(ValueError, match="share"):
+        venv = mapf_envs.vector_env(2, scenario=lambda rng: ["arena-1", "random-2"][
+            int(rng.integers(2))], action="velocity", start="hover")  # fmt: skip
+        for s in range(4):
+            venv.reset(seed=s)
