@@ -305,8 +305,10 @@ class CrazyflieMapfVectorEnv(VectorEnv):
         a = dict(self._backend_args)
         n = a.pop("n")
         starts = np.tile(self.scenario.start_positions(), (self.num_worlds, 1))
+        # the serial kernel: at one env step per call (10 physics steps) numba's thread pool
+        # costs more than it gains (measured on 2 cores: 1.2 M vs 0.17 M drone-steps/s)
         return Fleet(n * self.num_worlds, seed=seeds, starts=starts, hovering=True,
-                     n_worlds=self.num_worlds, **a)  # fmt: skip
+                     n_worlds=self.num_worlds, parallel=False, **a)  # fmt: skip
 
     # ------------------------------------------------------------------ stepping
     def step(self, actions):
@@ -383,15 +385,12 @@ class CrazyflieMapfVectorEnv(VectorEnv):
         if kind == "rpm":
             self.fleet.set_rpm(act.rpm_targets(u, ids_l))
             return
-        if kind == "position":
-            cmds = act.position_commands(u, ids_l)
-        elif kind == "velocity":
-            cmds = act.velocity_commands(u, ids_l)
-        elif kind == "fullstate":
-            cmds = act.fullstate_commands(u, ids_l)
-        else:
-            est = self.fleet.estimate().pos[ids]
-            cmds = act.goto_commands(u, ids_l, est, self._proto._goto_speed)
+        if kind in ("position", "velocity", "fullstate"):
+            # one array write for all drones: the firmware state send() of the commands gives
+            self.fleet.send_setpoints(kind, ids, u)
+            return
+        est = self.fleet.estimate().pos[ids]
+        cmds = act.goto_commands(u, ids_l, est, self._proto._goto_speed)
         if cmds:
             self.fleet.send(cmds)
 

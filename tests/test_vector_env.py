@@ -248,3 +248,34 @@ def test_sampled_scenarios_must_share_the_batch():
             int(rng.integers(2))], action="velocity", start="hover")  # fmt: skip
         for s in range(4):
             venv.reset(seed=s)
+
+
+@pytest.mark.parametrize("kind", ["position", "velocity", "fullstate"])
+def test_send_setpoints_equals_send_of_the_commands(kind):
+    from mapf_envs.commands import FullStateSetpoint, PositionSetpoint
+
+    rng = np.random.default_rng(1)
+    width = 10 if kind == "fullstate" else 4
+    vals = rng.uniform(-0.5, 0.5, (4, width)) + (1.0 if kind != "velocity" else 0.0)
+    ids = np.array([0, 2, 3, 5])
+    fleets = [Fleet(6, physics="numpy", seed=0, hovering=True) for _ in range(2)]
+    fleets[0].firmware.lock(3)
+    fleets[1].firmware.lock(3)
+    make = {
+        "position": lambda r: PositionSetpoint(*r),
+        "velocity": lambda r: VelocitySetpoint(*r),
+        "fullstate": lambda r: FullStateSetpoint(
+            tuple(r[0:3]), tuple(r[3:6]), tuple(r[6:9]), r[9]
+        ),  # fmt: skip
+    }[kind]
+    for f in fleets:
+        f.step(0.1)
+    fleets[0].send({int(i): make(r) for i, r in zip(ids, vals.tolist())})
+    fleets[1].send_setpoints(kind, ids, vals)
+    for a, b in zip(fleets[0].firmware.state_arrays(), fleets[1].firmware.state_arrays()):
+        np.testing.assert_array_equal(a, b)
+    assert fleets[0].firmware.events == fleets[1].firmware.events
+    with pytest.raises(ValueError, match="drone 2"):
+        bad = vals.copy()
+        bad[1, 0:3] = 200.0 if kind != "velocity" else 5.0
+        fleets[1].send_setpoints(kind, ids, bad)

@@ -61,11 +61,8 @@ from mapf_envs.commands import (
     UploadTrajectory,
     VelocitySetpoint,
 )
+from mapf_envs.sim import firmware as fwc
 from mapf_envs.sim.firmware import (
-    F_EVENT_TIME,
-    F_PLAN_T0,
-    F_SP_TIME,
-    F_TRAJ_T0,
     MOTOR_POSITIONS,
     MOTOR_SPIN,
     Firmware,
@@ -399,6 +396,13 @@ def pybullet_absorb_prepare_bundle(b, more, pb_step, step, u, noise) -> tuple[in
 # ----------------------------------------------------------------------------------------
 
 
+_SETPOINT_NAMES = {
+    "position": "PositionSetpoint",
+    "velocity": "VelocitySetpoint",
+    "fullstate": "FullStateSetpoint",
+}
+
+
 def _copy_rows(dst: object, src: object, rows: slice, n: int, per: int) -> None:
     """Copy into ``dst``'s per-drone arrays (first axis ``n``) the rows of ``src``'s arrays
     of the same name (first axis ``per``), in place (kernels hold the arrays)."""
@@ -663,7 +667,7 @@ class Fleet:
             shift = self.time - src.time
             if shift != 0.0:
                 f = self.firmware._fw_f
-                for col in (F_SP_TIME, F_PLAN_T0, F_TRAJ_T0, F_EVENT_TIME):
+                for col in (fwc.F_SP_TIME, fwc.F_PLAN_T0, fwc.F_TRAJ_T0, fwc.F_EVENT_TIME):
                     f[rows, col] += shift
             fw, sfw = self.firmware, src.firmware
             fw._trajs[rows] = [dict(t) for t in sfw._trajs]
@@ -775,6 +779,77 @@ class Fleet:
         for i, cmd in checked:
             self._rpm_mode[i] = False
             self.firmware.submit(i, cmd, self.time, self._est)
+
+    def send_setpoints(self, kind: str, ids: np.ndarray, values: np.ndarray) -> None:
+        """Streaming setpoints for many drones at once, without a command object each: the
+        same checks (:class:`FleetLimits`) and the same firmware state as :meth:`send` of
+        the equivalent commands at the current time. ``kind``: ``"position"`` (values
+        (k, 4) x, y, z m, yaw rad), ``"velocity"`` ((k, 4) vx, vy, vz m/s world, yaw rate
+        rad/s) or ``"fullstate"`` ((k, 10) position m, velocity m/s, acceleration m/s^2,
+        yaw rad; body rates 0); ``ids`` (k,) distinct drone indices."""
+        ids = np.asarray(ids, dtype=np.int64)
+        v = np.asarray(values, dtype=float)
+        width = {"position": 4, "velocity": 4, "fullstate": 10}.get(kind)
+        if width is None:
+            raise ValueError(f"send_setpoints: kind must be position, velocity or fullstate, "
+                             f"got {kind!r}")  # fmt: skip
+        if v.shape != (len(ids), width) or not np.all(np.isfinite(v)):
+            raise ValueError(f"send_setpoints: values must be finite with shape "
+                             f"({len(ids)}, {width}), got {v.shape}")  # fmt: skip
+        if len(ids) and (ids.min() < 0 or ids.max() >= self.n):
+            raise ValueError(f"send_setpoints: drone ids must lie in 0..{self.n - 1}")
+        lim = self.limits
+
+        def refuse(mask: np.ndarray, what: str) -> None:
+            if mask.any():
+                raise ValueError(f"drone {int(ids[np.argmax(mask)])}: {what}")
+
+        if kind in ("position", "fullstate"):
+            refuse(np.abs(v[:, 0:3]).max(axis=1) > lim.max_abs_position,
+                   f"target beyond max_abs_position {lim.max_abs_position} m")  # fmt: skip
+        if kind == "velocity":
+            refuse(np.sqrt((v[:, 0:3] ** 2).sum(axis=1)) > lim.max_speed,
+                   f"speed exceeds max_speed {lim.max_speed} m/s")  # fmt: skip
+            refuse(np.abs(v[:, 3]) > lim.max_yaw_rate,
+                   f"yaw rate exceeds max_yaw_rate {lim.max_yaw_rate} rad/s")  # fmt: skip
+        if kind == "fullstate":
+            refuse(np.sqrt((v[:, 3:6] ** 2).sum(axis=1)) > lim.max_speed,
+                   f"speed exceeds max_speed {lim.max_speed} m/s")  # fmt: skip
+            refuse(
+                np.sqrt((v[:, 6:9] ** 2).sum(axis=1)) > lim.max_acceleration,
+                f"acceleration exceeds max_acceleration {lim.max_acceleration} m/s^2",
+            )
+        self._rpm_mode[ids] = False
+        fw = self.firmware
+        fi, ff = fw._fw_i, fw._fw_f
+        locked = fi[ids, fwc.I_LOCKED] != 0
+        now = self.time
+        for i in ids[locked].tolist():
+            fw.events.append((now, i, f"{_SETPOINT_NAMES[kind]} refused: drone is locked"))
+        rows = ids[~locked & (fi[ids, fwc.I_PRIORITY] <= fwc.PRIO_STREAM)]
+        v = v[~locked & (fi[ids, fwc.I_PRIORITY] <= fwc.PRIO_STREAM)]
+        ff[rows, fwc.F_SP_POS : fwc.F_SP_THRUST + 1] = 0.0
+        if kind == "position":
+            ff[rows, fwc.F_SP_POS : fwc.F_SP_POS + 3] = v[:, 0:3]
+            ff[rows, fwc.F_SP_YAW] = v[:, 3]
+            modes, sp_kind = (fwc.MODE_ABS,) * 4, fwc.KIND_POSITION
+        elif kind == "velocity":
+            ff[rows, fwc.F_SP_VEL : fwc.F_SP_VEL + 3] = v[:, 0:3]
+            ff[rows, fwc.F_SP_YAWRATE] = v[:, 3]
+            modes, sp_kind = (fwc.MODE_VELOCITY,) * 4, fwc.KIND_VELOCITY
+        else:
+            ff[rows, fwc.F_SP_POS : fwc.F_SP_POS + 3] = v[:, 0:3]
+            ff[rows, fwc.F_SP_VEL : fwc.F_SP_VEL + 3] = v[:, 3:6]
+            ff[rows, fwc.F_SP_ACC : fwc.F_SP_ACC + 3] = v[:, 6:9]
+            ff[rows, fwc.F_SP_YAW] = v[:, 9]
+            modes, sp_kind = (fwc.MODE_ABS,) * 4, fwc.KIND_FULLSTATE
+        for col, mode in zip((fwc.I_MODE_X, fwc.I_MODE_Y, fwc.I_MODE_Z, fwc.I_MODE_YAW), modes):
+            fi[rows, col] = mode
+        fi[rows, fwc.I_MODE_RP] = fwc.MODE_DISABLE
+        fi[rows, fwc.I_SP_KIND] = sp_kind
+        ff[rows, fwc.F_SP_TIME] = now
+        fi[rows, fwc.I_PRIORITY] = fwc.PRIO_STREAM
+        fi[rows, fwc.I_HL_STATE] = fwc.HL_IDLE
 
     def set_rpm(self, rpm: dict) -> None:
         """Low-level path: ``{drone_id: (4,) rpm}`` rotor-speed commands for M1..M4 that
