@@ -35,7 +35,8 @@ every live slot truncated) or when no drone of it flies any more (or, with
 ``end_on_crash=True``, at the first crash: the crashed slots terminated, the others
 truncated). An ended world is reset in the same step: its slots return the new episode's
 first observation, and ``infos["final_obs"]`` (with the mask ``infos["_final_obs"]``) holds
-the observations the ended episode finished with.
+the observations the ended episode finished with (``infos["final_plan_time"]`` their plan
+times, s).
 
 Resets never stall the batch for long: every world's next episode (its seed, its scenario
 from ``scenario`` if that is a sampler, the CCBS plan from the plan cache, its drones
@@ -361,6 +362,7 @@ class CrazyflieMapfVectorEnv(VectorEnv):
         if len(done_worlds):
             infos["final_obs"] = obs.copy()
             infos["_final_obs"] = np.repeat(ended, n)
+            infos["final_plan_time"] = infos["plan_time"].copy()
             self._reset_worlds(done_worlds.tolist(), obs, infos)
         return (obs, rew.reshape(-1).astype(np.float64), terminated.reshape(-1),
                 truncated.reshape(-1), infos)  # fmt: skip
@@ -464,10 +466,15 @@ class CrazyflieMapfVectorEnv(VectorEnv):
             a = act.normalize(a, self._act_low, self._act_high)
         return a.astype(np.float32)
 
-    def stats(self) -> dict:
-        """Reset statistics: episodes started, the pool's total and largest stall (s)."""
-        return {"episodes": self.episodes, "resets": self._pool.takes,
+    def stats(self, restart: bool = False) -> dict:
+        """Reset statistics: episodes started, the pool's takes, total and largest stall (s)
+        since construction or the last ``restart=True`` (which zeroes the pool's counters
+        after reading them)."""
+        out = {"episodes": self.episodes, "resets": self._pool.takes,
                 "stall_s": self._pool.stall, "max_stall_s": self._pool.max_stall}  # fmt: skip
+        if restart:
+            self._pool.stall, self._pool.max_stall, self._pool.takes = 0.0, 0.0, 0
+        return out
 
     def close_extras(self, **kwargs) -> None:
         """VectorEnv close: stop the pool, release the fleet."""

@@ -73,7 +73,7 @@ def test_vec_env_packs_lanes_masks_and_auto_resets():
     vec = PlanTrackingVecEnv(["arena-2"], n_slots=5, seed=0, env_options={"max_cycles": 10})
     obs = vec.reset()
     assert obs.shape == (5, FeatureSpec().size)
-    assert [(lane.scenario, lane.offset) for lane in vec._lanes] == [("arena-2", 0), ("arena-2", 2)]
+    assert [(g.scenario, g.offset, g.venv.num_worlds) for g in vec._groups] == [("arena-2", 0, 2)]
     assert np.all(obs[4] == 0) and vec.reset_infos[4] == {"mask": False}
     for k in range(10):
         obs, rew, dones, infos = vec.step(np.zeros((5, 4)))
@@ -87,7 +87,7 @@ def test_vec_env_packs_lanes_masks_and_auto_resets():
     assert vec.episodes == 4
     vec.set_scenarios(["arena-3"])  # curriculum: every lane ends, packed anew
     obs, rew, dones, infos = vec.step(np.zeros((5, 4)))
-    assert dones[:4].all() and [lane.scenario for lane in vec._lanes] == ["arena-3"]
+    assert dones[:4].all() and [g.scenario for g in vec._groups] == ["arena-3"]
     assert infos[0]["reset_info"]["scenario"] == "arena-3" and infos[4] == {"mask": False}
     vec.close()
 

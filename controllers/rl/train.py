@@ -9,9 +9,11 @@ result.best_path, result.curve, result.steps_to_target
 or ``mapf-envs train --scenario arena-1 --steps 100000 --out runs/rl``.
 
 One shared policy flies every drone: each drone is one sub-env slot of
-:class:`~controllers.rl.vec.PlanTrackingVecEnv` (``n_slots`` per worker process,
+:class:`~controllers.rl.vec.PlanTrackingVecEnv` (``n_slots`` per worker process, default
+48, filled with worlds of the stage's scenarios that step together in batched fleets;
 ``workers`` processes), so a step of the VecEnv is one step of every slot and SB3's
-timesteps count slot-steps (agent-steps, masked slots included).
+timesteps count slot-steps (agent-steps, masked slots included). PPO collects
+``rollout`` samples (default 1536) per update whatever the slot count.
 
 Curriculum: ``stages``, each a set of scenarios and a share of the steps; at a stage's
 first step the VecEnv switches to its scenarios (every lane ends and is packed anew).
@@ -77,7 +79,10 @@ class TrainConfig:
     init: str = "bc"
     out: str = "runs/rl"
     seed: int = 0
-    n_slots: int = 6
+    n_slots: int = 48
+    """agent slots per worker: worlds of the stage's scenarios in batched fleets"""
+    rollout: int = 1536
+    """PPO samples per rollout (all slots together): n_steps = rollout // slots"""
     workers: int = 1
     learning_rate: float | None = None
     """default: 3e-4 from scratch, 1e-4 after behaviour cloning"""
@@ -186,8 +191,10 @@ def train(cfg: TrainConfig) -> TrainResult:
     env = VecMonitor(vec)
     tb = str(out / "tb") if cfg.tensorboard and _tensorboard_ok() else None
     lr = cfg.learning_rate or (1e-4 if cfg.init != "scratch" else 3e-4)
+    rollout = {"n_steps": max(8, cfg.rollout // vec.num_envs)} if cfg.algo == "ppo" else {}
     if cfg.init in ("scratch", "bc"):
-        model = make_model(cfg.algo, env, seed=cfg.seed, tensorboard_log=tb, learning_rate=lr)
+        model = make_model(cfg.algo, env, seed=cfg.seed, tensorboard_log=tb, learning_rate=lr,
+                           **rollout)  # fmt: skip
     else:
         from stable_baselines3 import PPO, SAC
 

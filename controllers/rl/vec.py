@@ -1,36 +1,30 @@
-"""An SB3 ``VecEnv`` over ``mapf_envs.parallel_env``: one sub-env per agent slot.
+"""An SB3 ``VecEnv`` over :func:`mapf_envs.vector_env`: one sub-env per agent slot.
 
 ```python
-vec = PlanTrackingVecEnv(["arena-1", "arena-2"], n_slots=6, seed=0)
-obs = vec.reset()                       # (6, F) policy features (controllers.rl.spaces)
-obs, rew, done, infos = vec.step(u)     # u (6, d) policy outputs in [-1, 1]
+vec = PlanTrackingVecEnv(["arena-1", "arena-2"], n_slots=48, seed=0)
+obs = vec.reset()                       # (48, F) policy features (controllers.rl.spaces)
+obs, rew, done, infos = vec.step(u)     # u (48, d) policy outputs in [-1, 1]
 vec.set_scenarios(["arena-3"])          # curriculum: takes effect at the next step
 ```
 
-Why our own adapter (and not SuperSuit): SB3 needs a fixed number of sub-envs, and the
-env removes crashed agents; SuperSuit's ``black_death`` ends an episode only when every
-agent is dead (see tests/test_env_flight.py). Here:
-
-* **Lanes.** ``n_slots`` sub-envs (default: the most agents of any scenario) are packed
-  with *lanes*, each a ParallelEnv of a scenario whose agents take consecutive slots:
-  scenarios are drawn at random from the current set while one fits the slots left
-  (arena-1 + arena-1 in 6 slots, arena-2 + arena-3, ...). Slots no scenario fits are
-  *masked*: observation 0, reward 0, never done, ``info["mask"] = False`` (the
-  black-death convention; they carry no signal).
-* **Episodes.** A lane's episode ends for all its agents together: when the env
-  truncates (plan time past makespan + ``time_margin``) or when any of its drones
-  crashes (the crashed agents are terminated, the others truncated, with
-  ``info["TimeLimit.truncated"]`` so SB3 bootstraps them). ``terminal_observation`` is
-  the final features; the lane then resets (auto-reset) on a scenario of the same agent
-  count drawn from the current set, with a fresh seed from the VecEnv's generator.
+* **Groups.** The ``n_slots`` sub-envs are filled with *worlds*: scenarios are drawn at
+  random from the current set while one fits the slots left, and the worlds of each
+  scenario form one :func:`mapf_envs.vector_env` (all its drones in one batched fleet,
+  its agents on consecutive slots). Slots no scenario fits are *masked*: observation 0,
+  reward 0, never done, ``info["mask"] = False`` (the black-death convention).
+* **Episodes.** A world's episode ends for all its agents together: when it truncates
+  (plan time past makespan + ``time_margin``) or when any of its drones crashes (the
+  crashed agents are terminated, the others truncated, with ``info["TimeLimit.truncated"]``
+  so SB3 bootstraps them; the vector env's ``end_on_crash``). ``terminal_observation``
+  holds the final features; the world is reset in the same step (the vector env's
+  autoreset) on the same scenario with the next seed of its Generator.
 * **Curriculum.** :meth:`set_scenarios` swaps the scenario set: at the next step every
-  lane ends (truncated) and the slots are packed anew.
+  world ends (truncated) and the slots are filled anew.
 * **Spaces.** Observations are the policy features of :mod:`controllers.rl.spaces`
   (Box(-clip, clip, F)); actions Box(-1, 1, d) decoded to SI actions of the env's
   ``action`` type (``velocity`` or ``fullstate``).
-* **Infos** per live slot: ``tracking_error`` (m), ``min_separation``, ``crashed``,
-  ``scenario``, ``agent``, ``plan_time`` (s), ``mask`` True, and with ``expert`` set
-  ``expert_u``: the expert controller's action encoded as a policy output (for DAgger).
+* **Infos** per live slot: ``scenario``, ``tracking_error`` (m), ``crashed``, ``plan_time``
+  (s), ``mask`` True; ``reset_info`` (``scenario``, ``plan_time`` 0) at an autoreset.
 
 Env defaults for training (override with ``env_options``): numpy physics, ``start=
 "hover"`` (no take-off per episode), ``time_margin=1`` s, ``k_nearest=0``,
@@ -51,14 +45,8 @@ import gymnasium
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from controllers.rl.spaces import (
-    ActionSpec,
-    FeatureSpec,
-    decode_action,
-    encode_action,
-    features_batch,
-)
-from mapf_envs.observations import ReferenceTable
+from controllers.rl.spaces import ActionSpec, FeatureSpec, _assemble, decode_action
+from mapf_envs.observations import _table_rows, observation_layout
 from mapf_envs.rewards import RewardWeights
 
 #: training rewards: per step -tracking * e * dt, so 50 makes 0.1 m of error cost 0.1 per
@@ -76,16 +64,21 @@ TRAIN_ENV_OPTIONS: dict[str, Any] = {
     "reward_weights": TRAIN_REWARD,
 }
 
+_LAYOUT = observation_layout(0)
+
 
 @dataclass
-class _Lane:
-    env: Any
+class _Group:
+    """The worlds of one scenario: a vector env whose slots are ``offset ..``."""
+
     scenario: str
+    venv: Any
     offset: int
-    n: int
-    table: ReferenceTable
-    agents: list[str]
-    experts: dict | None = None
+
+    @property
+    def slots(self) -> slice:
+        """This group's slots of the VecEnv."""
+        return slice(self.offset, self.offset + self.venv.num_envs)
 
 
 def scenario_agents(scenario) -> int:
@@ -93,6 +86,25 @@ def scenario_agents(scenario) -> int:
     from mapf_envs.scenarios import get_scenario
 
     return get_scenario(scenario).n_agents
+
+
+def group_features(spec: FeatureSpec, venv, flat: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Features (num_envs, F) of a vector env's slots from their flat observations
+    (num_envs, D) at their worlds' plan times ``t`` (num_worlds,) s (the current plans)."""
+    obs = np.asarray(flat, dtype=float)
+    est_pos, est_vel = obs[:, _LAYOUT["est_pos"]], obs[:, _LAYOUT["est_vel"]]
+    yaw = obs[:, _LAYOUT["rpy"]][:, 2]
+    refs_p, refs_v = [obs[:, _LAYOUT["ref_pos"]]], [obs[:, _LAYOUT["ref_vel"]]]
+    tb = venv._tables
+    rows = tb.times.shape[0] * tb.times.shape[1]
+    times, pos, vel = (tb.times.reshape(rows, -1), tb.pos.reshape(rows, -1, 3),
+                       tb.vel.reshape(rows, -1, 3))  # fmt: skip
+    t_rows = np.repeat(np.asarray(t, dtype=float), venv.n)
+    for tau in spec.preview:
+        p, v = _table_rows(times, pos, vel, t_rows + tau)
+        refs_p.append(p)
+        refs_v.append(v)
+    return _assemble(spec, est_pos, est_vel, yaw, refs_p, refs_v)
 
 
 class _OneObjectVecEnv(VecEnv):
@@ -117,7 +129,7 @@ class _OneObjectVecEnv(VecEnv):
 
 
 class PlanTrackingVecEnv(_OneObjectVecEnv):
-    """Agent slots over ParallelEnvs (module docstring)."""
+    """Agent slots over vector envs of worlds (module docstring)."""
 
     def __init__(
         self,
@@ -128,8 +140,6 @@ class PlanTrackingVecEnv(_OneObjectVecEnv):
         action_spec: ActionSpec | None = None,
         env_options: dict | None = None,
         seed: int = 0,
-        expert: str | type | None = None,
-        expert_params: dict | None = None,
     ) -> None:
         self.features = features or FeatureSpec()
         self.action_spec = action_spec or ActionSpec(action)
@@ -138,7 +148,6 @@ class PlanTrackingVecEnv(_OneObjectVecEnv):
         self.action_type = action
         self.env_options = {**TRAIN_ENV_OPTIONS, **(env_options or {})}
         self.env_options["normalize_actions"] = False
-        self.expert, self.expert_params = expert, dict(expert_params or {})
         self._sizes: dict[str, int] = {}
         self.scenarios = self._check_scenarios(scenarios)
         most = max(self._sizes[s] for s in self.scenarios)
@@ -151,13 +160,19 @@ class PlanTrackingVecEnv(_OneObjectVecEnv):
         self.render_mode = None
         super().__init__(self.n_slots, obs_space, act_space)
         self.rng = np.random.default_rng(seed)
-        self._pool: dict[str, list] = {}
-        self._lanes: list[_Lane] = []
+        self._groups: list[_Group] = []
         self._pending: Sequence[str] | None = None
         self._actions: np.ndarray | None = None
-        self.episodes = 0
+        self._obs = np.zeros((self.n_slots, self.features.size), dtype=np.float32)
+        self._flat: dict[int, np.ndarray] = {}
+        self._episodes_closed = 0
 
-    # ------------------------------------------------------------------ scenarios, lanes
+    @property
+    def episodes(self) -> int:
+        """Episodes started so far (all worlds, all groups)."""
+        return self._episodes_closed + sum(g.venv.episodes for g in self._groups)
+
+    # ------------------------------------------------------------------ scenarios, groups
     def _check_scenarios(self, scenarios: Sequence[str]) -> list[str]:
         if isinstance(scenarios, str):
             scenarios = [scenarios]
@@ -170,183 +185,121 @@ class PlanTrackingVecEnv(_OneObjectVecEnv):
         return out
 
     def set_scenarios(self, scenarios: Sequence[str]) -> None:
-        """Fly ``scenarios`` from the next step on (every lane ends then, truncated)."""
+        """Fly ``scenarios`` from the next step on (every world ends then, truncated)."""
         new = self._check_scenarios(scenarios)
         if min(self._sizes[s] for s in new) > self.n_slots:
             raise ValueError(f"none of {new} fits {self.n_slots} slots")
         self._pending = new
 
-    def _env(self, scenario: str):
-        free = self._pool.setdefault(scenario, [])
-        if free:
-            return free.pop()
+    def _fill(self, obs_out: np.ndarray, infos: list) -> None:
+        """Draw the worlds for the slots, build a vector env per scenario, reset them."""
         import mapf_envs
 
-        return mapf_envs.parallel_env(
-            scenario=scenario, action=self.action_type, **self.env_options
-        )
-
-    def _release(self, lane: _Lane) -> None:
-        self._pool.setdefault(lane.scenario, []).append(lane.env)
-
-    def _experts(self, env) -> dict | None:
-        if self.expert is None:
-            return None
-        from controllers import CONTROLLERS
-
-        cls = CONTROLLERS[self.expert] if isinstance(self.expert, str) else self.expert
-        if cls.action_type != self.action_type:
-            raise ValueError(
-                f"expert {cls.__name__} flies {cls.action_type!r}, the env {self.action_type!r}"
-            )
-        plan = env.unwrapped.plan
-        return {a: cls(plan, a, **self.expert_params) for a in env.unwrapped.possible_agents}
-
-    def _start_lane(self, scenario: str, offset: int, obs_out: np.ndarray, infos: list) -> _Lane:
-        env = self._env(scenario)
-        obs, inf = env.reset(seed=int(self.rng.integers(2**31 - 1)))
-        raw = env.unwrapped
-        lane = _Lane(
-            env,
-            scenario,
-            offset,
-            raw.n,
-            ReferenceTable.from_plan(raw.plan),
-            list(raw.possible_agents),
-            self._experts(env),
-        )
-        if lane.experts:
-            for c in lane.experts.values():
-                c.reset()
-        self.episodes += 1
-        self._write(lane, obs, inf, obs_out, infos)
-        return lane
-
-    def _pack(self, obs_out: np.ndarray, infos: list) -> None:
-        for lane in self._lanes:
-            self._release(lane)
-        self._lanes = []
-        obs_out[:] = 0.0
-        for k in range(self.n_slots):
-            infos[k] = {"mask": False}
+        self._close_groups()
+        counts: dict[str, int] = {}
         left = self.n_slots
         while True:
             fits = [s for s in self.scenarios if self._sizes[s] <= left]
             if not fits:
                 break
             s = fits[int(self.rng.integers(len(fits)))]
-            self._lanes.append(self._start_lane(s, self.n_slots - left, obs_out, infos))
+            counts[s] = counts.get(s, 0) + 1
             left -= self._sizes[s]
+        obs_out[:] = 0.0
+        for k in range(self.n_slots):
+            infos[k] = {"mask": False}
+        offset = 0
+        for s, worlds in counts.items():
+            venv = mapf_envs.vector_env(worlds, scenario=s, action=self.action_type,
+                                        end_on_crash=True, **self.env_options)  # fmt: skip
+            g = _Group(s, venv, offset)
+            flat, vinfo = venv.reset(seed=int(self.rng.integers(2**31 - 1)))
+            self._groups.append(g)
+            self._write(g, flat, vinfo, obs_out, infos)
+            offset += venv.num_envs
 
-    def _write(
-        self,
-        lane: _Lane,
-        obs: dict,
-        inf: dict,
-        obs_out: np.ndarray,
-        infos: list,
-        keep: dict | None = None,
-    ) -> None:
-        """Features and infos of a lane's agents into the slot arrays."""
-        flat = np.stack([obs[a] for a in lane.agents])
-        t = float(inf[lane.agents[0]]["plan_time"])
-        feats = features_batch(self.features, flat, lane.table, t)
-        obs_out[lane.offset : lane.offset + lane.n] = feats
-        for j, a in enumerate(lane.agents):
-            i = inf[a]
-            d = {
-                "mask": True,
-                "scenario": lane.scenario,
-                "agent": a,
-                "plan_time": t,
-                "tracking_error": i["tracking_error"],
-                "min_separation": i["min_separation"],
-                "crashed": i["crashed"],
-            }
-            if lane.experts:
-                si = lane.experts[a].act(obs[a], t)
-                d["expert_u"] = encode_action(self.action_spec, si, i["ref_pos"])
-            if keep:
-                d.update(keep.get(a, {}))
-            infos[lane.offset + j] = d
+    def _write(self, g: _Group, flat: np.ndarray, vinfo: dict, obs_out: np.ndarray,
+               infos: list) -> None:  # fmt: skip
+        """Features and infos of a group's slots into the VecEnv arrays."""
+        t = g.venv.plan_time
+        obs_out[g.slots] = group_features(self.features, g.venv, flat, t)
+        self._flat[g.offset] = flat
+        err = vinfo["tracking_error"].tolist()
+        crashed = vinfo["crashed"].tolist()
+        pt = vinfo["plan_time"].tolist()
+        for j in range(g.venv.num_envs):
+            infos[g.offset + j] = {"mask": True, "scenario": g.scenario, "tracking_error": err[j],
+                                   "crashed": crashed[j], "plan_time": pt[j]}  # fmt: skip
+
+    def _close_groups(self) -> None:
+        for g in self._groups:
+            self._episodes_closed += g.venv.episodes
+            g.venv.close()
+        self._groups = []
+        self._flat = {}
 
     # ------------------------------------------------------------------ VecEnv API
     def reset(self):
-        """VecEnv reset: pack the slots with fresh lanes; returns the (n_slots, F) features."""
+        """VecEnv reset: fill the slots with fresh worlds; returns the (n_slots, F) features."""
         if self._seeds[0] is not None:
             self.rng = np.random.default_rng(self._seeds[0])
         self._reset_seeds()
         if self._pending is not None:
             self.scenarios, self._pending = self._pending, None
-        obs = np.zeros((self.n_slots, self.features.size), dtype=np.float32)
         infos: list[dict] = [{} for _ in range(self.n_slots)]
-        self._pack(obs, infos)
+        self._fill(self._obs, infos)
         self.reset_infos = infos
-        return obs
+        return self._obs.copy()
 
     def step_async(self, actions: np.ndarray) -> None:
         """VecEnv step_async: store the (n_slots, d) policy outputs for step_wait."""
         self._actions = np.asarray(actions, dtype=float)
 
     def step_wait(self):
-        """VecEnv step_wait: step every lane, auto-reset ended ones; returns (obs, rewards, dones,
-        infos)."""
+        """VecEnv step_wait: step every group (worlds that end reset themselves); returns
+        (obs, rewards, dones, infos)."""
         u = self._actions
         n = self.n_slots
         obs = np.zeros((n, self.features.size), dtype=np.float32)
         rew = np.zeros(n, dtype=np.float32)
         dones = np.zeros(n, dtype=bool)
         infos: list[dict] = [{"mask": False} for _ in range(n)]
-        ended: list[_Lane] = []
-        for lane in self._lanes:
-            sl = slice(lane.offset, lane.offset + lane.n)
-            ref = lane.table.at(lane.env.unwrapped.plan_time)[0]
+        for g in self._groups:
+            sl = g.slots
+            ref = self._flat[g.offset][:, _LAYOUT["ref_pos"]]
             si = decode_action(self.action_spec, u[sl], ref)
-            o, r, term, trunc, inf = lane.env.step(dict(zip(lane.agents, si)))
-            rew[sl] = [r[a] for a in lane.agents]
-            over = any(term.values()) or all(trunc.values())
-            keep = None
-            if over:
-                keep = {a: {"TimeLimit.truncated": not term[a]} for a in lane.agents}
-            self._write(lane, o, inf, obs, infos, keep)
-            if over:
-                dones[sl] = True
-                for k in range(lane.offset, lane.offset + lane.n):
-                    infos[k]["terminal_observation"] = obs[k].copy()
-                ended.append(lane)
-        if self._pending is not None:  # curriculum: end every lane, pack anew
+            flat, r, term, trunc, vinfo = g.venv.step(si)
+            rew[sl] = r
+            self._write(g, flat, vinfo, obs, infos)
+            done = term | trunc
+            if not done.any():
+                continue
+            dones[sl] = done
+            final = group_features(self.features, g.venv, vinfo["final_obs"],
+                                   vinfo["final_plan_time"][:: g.venv.n])  # fmt: skip
+            for j in np.flatnonzero(done).tolist():
+                d = infos[g.offset + j]
+                d["terminal_observation"] = final[j]
+                d["TimeLimit.truncated"] = bool(trunc[j] and not term[j])
+                d["crashed"] = bool(term[j])
+                d["reset_info"] = {"scenario": g.scenario, "plan_time": 0.0, "mask": True}
+        if self._pending is not None:  # curriculum: end every world, fill anew
             self.scenarios, self._pending = self._pending, None
-            for lane in self._lanes:
-                for k in range(lane.offset, lane.offset + lane.n):
-                    if not dones[k]:
-                        dones[k] = True
-                        infos[k]["terminal_observation"] = obs[k].copy()
-                        infos[k]["TimeLimit.truncated"] = True
+            for k in range(n):
+                if infos[k].get("mask") and not dones[k]:
+                    dones[k] = True
+                    infos[k]["terminal_observation"] = obs[k].copy()
+                    infos[k]["TimeLimit.truncated"] = True
             live = [k for k in range(n) if infos[k].get("mask")]
             fresh: list[dict] = [{} for _ in range(n)]
-            self._pack(obs, fresh)
+            self._fill(obs, fresh)
             for k in range(n):
                 infos[k] = {**infos[k], "reset_info": fresh[k]} if k in live else fresh[k]
-            return obs, rew, dones, infos
-        for lane in ended:  # auto-reset: a scenario of the same agent count
-            same = [s for s in self.scenarios if self._sizes[s] == lane.n] or [lane.scenario]
-            s = same[int(self.rng.integers(len(same)))]
-            self._release(lane)
-            fresh = [{} for _ in range(n)]
-            self._lanes[self._lanes.index(lane)] = self._start_lane(s, lane.offset, obs, fresh)
-            for k in range(lane.offset, lane.offset + lane.n):
-                infos[k]["reset_info"] = fresh[k]
         return obs, rew, dones, infos
 
     def close(self) -> None:
-        """VecEnv close: close every env of the lanes and the pool."""
-        for lane in self._lanes:
-            self._release(lane)
-        self._lanes = []
-        for envs in self._pool.values():
-            for e in envs:
-                e.close()
-        self._pool = {}
+        """VecEnv close: close every group's vector env."""
+        self._close_groups()
 
 
 # ---------------------------------------------------------------------- processes
