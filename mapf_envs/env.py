@@ -119,6 +119,13 @@ from mapf_envs.vehicle import CRAZYFLIE_MAX_RPM
 from planners.ccbs import CCBSConfig
 
 START_MODES = ("floor", "hover")
+
+#: setpoint action types: their commands from (n, d) SI actions and drone indices
+_SETPOINT_COMMANDS = {
+    "position": act.position_commands,
+    "velocity": act.velocity_commands,
+    "fullstate": act.fullstate_commands,
+}
 OBS_TYPES = ("flat", "dict")
 
 
@@ -254,7 +261,8 @@ class CrazyflieMapfEnv(ParallelEnv):
         self._obs_low, self._obs_high = ob.observation_bounds(sc.arena, k_nearest,
                                                               self.plan.makespan)  # fmt: skip
         self.np_random = None
-        self.command_log: dict[str, list] = {a: [] for a in self.possible_agents}
+        self._command_log: dict[str, list] = {a: [] for a in self.possible_agents}
+        self._pending_log: list[tuple] = []
         self._renderer = None
         self._t0 = 0.0
         self._cycles = 0
@@ -340,7 +348,8 @@ class CrazyflieMapfEnv(ParallelEnv):
         self._reached = np.zeros(self.n, dtype=bool)
         self._prev_segment = np.full(self.n, -2)
         self.agents = list(self.possible_agents)
-        self.command_log = {a: [] for a in self.possible_agents}
+        self._command_log = {a: [] for a in self.possible_agents}
+        self._pending_log = []
         self._log_t, self._log_est, self._log_true = [], [], []
         self._crash_time = np.full(self.n, np.nan)
         frame = self._observe(0.0)
@@ -405,8 +414,29 @@ class CrazyflieMapfEnv(ParallelEnv):
             self.render()
         return obs, rewards, terminations, truncations, infos
 
+    @property
+    def command_log(self) -> dict[str, list]:
+        """Every command sent in the episode per agent, as (plan time s, command) pairs
+        (module docstring). Setpoint actions are logged as arrays and made into command
+        objects when this is read."""
+        if self._pending_log:
+            names, log = self.possible_agents, self._command_log
+            for t, kind, ids, a in self._pending_log:
+                for i, c in _SETPOINT_COMMANDS[kind](a, ids).items():
+                    log[names[i]].append((t, c))
+            self._pending_log = []
+        return self._command_log
+
     def _send(self, a: np.ndarray, ids: list[int], live: list[str]) -> None:
         kind = self.action_type
+        fleet = getattr(self.backend, "fleet", None)
+        if kind in _SETPOINT_COMMANDS and hasattr(fleet, "send_setpoints"):
+            # the simulated fleet takes the setpoints as one array (the same firmware state
+            # as the commands): no command object per drone and step
+            fleet.send_setpoints(kind, ids, a)
+            if self.log_commands:
+                self._pending_log.append((self.plan_time, kind, ids, a))
+            return
         if kind == "rpm":
             targets = act.rpm_targets(a, ids)
             self.backend.set_rpm(targets)
@@ -435,6 +465,7 @@ class CrazyflieMapfEnv(ParallelEnv):
         through the backend, logged in ``command_log`` like the actions' commands. The
         commands are checked (unknown agents, invalid fields) before any is sent."""
         batches: list[tuple[int, list]] = []
+        log = self.command_log  # the earlier setpoints first
         for agent, cmds in commands.items():
             self._check_agent(agent)
             seq = list(cmds) if isinstance(cmds, (list, tuple)) else [cmds]
@@ -447,7 +478,7 @@ class CrazyflieMapfEnv(ParallelEnv):
             for c in seq:
                 self.backend.send({i: c})
                 if self.log_commands:
-                    self.command_log[self.possible_agents[i]].append((t, c))
+                    log[self.possible_agents[i]].append((t, c))
 
     # ------------------------------------------------------------------ observing
     def _observe(self, t: float) -> dict:

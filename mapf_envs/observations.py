@@ -330,18 +330,72 @@ class Frame:
     reached_now: np.ndarray
 
 
-@njit(cache=True)
-def _worlds_nearest_and_separation(pos, vel, true_pos, k, radius, height):
-    b, n = pos.shape[0], pos.shape[1]
-    rel_p = np.zeros((b, n, k, 3))
-    rel_v = np.zeros((b, n, k, 3))
+@njit(cache=True, error_model="numpy")
+def _observe_kernel(est_pos, est_vel, quat, true_pos, t, tables, shapes, k, bounds, flags,
+                    goal_rule):  # fmt: skip
+    """One instant of B worlds in one call (see :func:`observe_worlds`): ``tables`` =
+    (times, pos, vel, goal, arrival), ``shapes`` = (radius, height), ``bounds`` = (low,
+    high), ``flags`` = (crashed, alive, reached), ``goal_rule`` = (tolerance, window).
+    Returns (flat float32, ref_pos, ref_vel, error, error_true, sep, reached_now)."""
+    times, pos, vel, goal, arrival = tables
+    radius, height = shapes
+    low, high = bounds
+    crashed, alive, reached = flags
+    goal_tol, goal_window = goal_rule
+    b, n = est_pos.shape[0], est_pos.shape[1]
+    d = low.shape[0]
+    flat = np.empty((b, n, d), dtype=np.float32)
+    ref_pos = np.empty((b, n, 3))
+    ref_vel = np.empty((b, n, 3))
+    error = np.empty((b, n))
+    error_true = np.empty((b, n))
     sep = np.empty((b, n))
+    reached_now = np.zeros((b, n), dtype=np.bool_)
+    row = np.empty(d)
     for w in range(b):
-        p, v = _k_nearest(pos[w], vel[w], k)
-        rel_p[w] = p
-        rel_v[w] = v
+        tw = np.full(n, t[w])
+        rp, rv = _table_rows(times[w], pos[w], vel[w], tw)
+        rpy = _quat_to_rpy(quat[w])
+        nbr_p, nbr_v = _k_nearest(est_pos[w], est_vel[w], k)
         sep[w] = _min_separation(true_pos[w], radius, height)
-    return rel_p, rel_v, sep
+        for i in range(n):
+            for c in range(3):
+                row[c] = est_pos[w, i, c]
+                row[3 + c] = est_vel[w, i, c]
+                row[6 + c] = rpy[i, c]
+                row[9 + c] = rp[i, c]
+                row[12 + c] = rv[i, c]
+                row[15 + c] = goal[w, i, c]
+                ref_pos[w, i, c] = rp[i, c]
+                ref_vel[w, i, c] = rv[i, c]
+            row[18] = max(arrival[w, i] - t[w], 0.0)
+            for r in range(k):
+                for c in range(3):
+                    row[19 + 3 * r + c] = nbr_p[i, r, c]
+                    row[19 + 3 * k + 3 * r + c] = nbr_v[i, r, c]
+            for j in range(d):
+                x = row[j]
+                if x < low[j]:
+                    x = low[j]
+                if x > high[j]:
+                    x = high[j]
+                flat[w, i, j] = x
+            e0 = est_pos[w, i, 0] - rp[i, 0]
+            e1 = est_pos[w, i, 1] - rp[i, 1]
+            e2 = est_pos[w, i, 2] - rp[i, 2]
+            error[w, i] = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            e0 = true_pos[w, i, 0] - rp[i, 0]
+            e1 = true_pos[w, i, 1] - rp[i, 1]
+            e2 = true_pos[w, i, 2] - rp[i, 2]
+            error_true[w, i] = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            g0 = est_pos[w, i, 0] - goal[w, i, 0]
+            g1 = est_pos[w, i, 1] - goal[w, i, 1]
+            g2 = est_pos[w, i, 2] - goal[w, i, 2]
+            at_goal = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2) < goal_tol
+            on_time = abs(t[w] - arrival[w, i]) <= goal_window
+            reached_now[w, i] = (at_goal and on_time and not reached[w, i]
+                                 and not crashed[w, i] and alive[w, i])  # fmt: skip
+    return flat, ref_pos, ref_vel, error, error_true, sep, reached_now
 
 
 def observe_worlds(
@@ -366,34 +420,21 @@ def observe_worlds(
     ``quat`` (B, N, 4), true positions (B, N, 3) m, ``crashed`` (B, N) bool, plan times
     ``t`` (B,) s; ``radius``, ``height`` (N,) m of the protection cylinders; ``alive`` and
     ``reached`` (B, N) bool the agents still flying and those that earned the goal bonus
-    (not modified). Observations saturate at (low, high)."""
-    b, n = est_pos.shape[0], est_pos.shape[1]
-    ref_p, ref_v = _table_rows(
-        tables.times.reshape(b * n, -1), tables.pos.reshape(b * n, -1, 3),
-        tables.vel.reshape(b * n, -1, 3), np.repeat(np.asarray(t, dtype=float), n),
+    (not modified). Observations saturate at (low, high). One compiled call."""
+
+    def f64(a):
+        return np.ascontiguousarray(a, dtype=np.float64)
+
+    def flag(a):
+        return np.ascontiguousarray(a, dtype=np.bool_)
+
+    flat, ref_pos, ref_vel, error, error_true, sep, reached_now = _observe_kernel(
+        f64(est_pos), f64(est_vel), f64(quat), f64(true_pos), f64(t),
+        (f64(tables.times), f64(tables.pos), f64(tables.vel), f64(tables.goal),
+         f64(tables.arrival)),
+        (f64(radius), f64(height)), int(k), (f64(low), f64(high)),
+        (flag(crashed), flag(alive), flag(reached)),
+        (float(goal_tolerance), float(goal_window)),
     )  # fmt: skip
-    ref_pos, ref_vel = ref_p.reshape(b, n, 3), ref_v.reshape(b, n, 3)
-    rpy = _quat_to_rpy(np.ascontiguousarray(quat.reshape(b * n, 4), dtype=np.float64))
-    tcol = np.asarray(t, dtype=float)[:, None]
-    ttg = np.maximum(tables.arrival - tcol, 0.0)
-    nbr_p, nbr_v, sep = _worlds_nearest_and_separation(
-        np.ascontiguousarray(est_pos, dtype=np.float64),
-        np.ascontiguousarray(est_vel, dtype=np.float64),
-        np.ascontiguousarray(true_pos, dtype=np.float64), k,
-        np.asarray(radius, dtype=np.float64), np.asarray(height, dtype=np.float64),
-    )  # fmt: skip
-    flat = np.concatenate(
-        [est_pos, est_vel, rpy.reshape(b, n, 3), ref_pos, ref_vel, tables.goal,
-         ttg[:, :, None], nbr_p.reshape(b, n, -1), nbr_v.reshape(b, n, -1)],
-        axis=2,
-    )  # fmt: skip
-    np.clip(flat, low, high, out=flat)
-    error = np.linalg.norm(est_pos - ref_pos, axis=2)
-    error_true = np.linalg.norm(true_pos - ref_pos, axis=2)
-    at_goal = np.linalg.norm(est_pos - tables.goal, axis=2) < goal_tolerance
-    on_time = np.abs(tcol - tables.arrival) <= goal_window
-    reached_now = at_goal & on_time & ~reached & ~crashed & alive
-    return Frame(
-        flat.astype(np.float32), est_pos, true_pos, ref_pos, ref_vel, error, error_true, sep,
-        sep < 1.0, crashed, reached_now,
-    )  # fmt: skip
+    return Frame(flat, est_pos, true_pos, ref_pos, ref_vel, error, error_true, sep, sep < 1.0,
+                 crashed, reached_now)  # fmt: skip

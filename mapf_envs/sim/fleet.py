@@ -324,6 +324,13 @@ def pybullet_absorb_prepare_bundle(b, more, pb_step, step, u, noise) -> tuple[in
 # ----------------------------------------------------------------------------------------
 
 
+#: firmware int columns a streaming setpoint writes: the four axis modes, the roll/pitch
+#: mode, the setpoint kind, the priority and the high-level state (stopped)
+_STREAM_INT_COLUMNS = np.array(
+    [fwc.I_MODE_X, fwc.I_MODE_Y, fwc.I_MODE_Z, fwc.I_MODE_YAW, fwc.I_MODE_RP, fwc.I_SP_KIND,
+     fwc.I_PRIORITY, fwc.I_HL_STATE]
+)  # fmt: skip
+
 _SETPOINT_NAMES = {
     "position": "PositionSetpoint",
     "velocity": "VelocitySetpoint",
@@ -731,32 +738,31 @@ class Fleet:
         fi, ff = fw._fw_i, fw._fw_f
         locked = fi[ids, fwc.I_LOCKED] != 0
         now = self.time
-        for i in ids[locked].tolist():
-            fw.events.append((now, i, f"{_SETPOINT_NAMES[kind]} refused: drone is locked"))
-        rows = ids[~locked & (fi[ids, fwc.I_PRIORITY] <= fwc.PRIO_STREAM)]
-        v = v[~locked & (fi[ids, fwc.I_PRIORITY] <= fwc.PRIO_STREAM)]
-        ff[rows, fwc.F_SP_POS : fwc.F_SP_THRUST + 1] = 0.0
+        if locked.any():
+            for i in ids[locked].tolist():
+                fw.events.append((now, i, f"{_SETPOINT_NAMES[kind]} refused: drone is locked"))
+        ok = ~locked & (fi[ids, fwc.I_PRIORITY] <= fwc.PRIO_STREAM)
+        rows, v = (ids, v) if ok.all() else (ids[ok], v[ok])
+        # the setpoint block F_SP_POS .. F_SP_THRUST is zeroed, then the kind's fields set
+        block = np.zeros((len(rows), fwc.F_SP_THRUST + 1 - fwc.F_SP_POS))
+        o = fwc.F_SP_POS
         if kind == "position":
-            ff[rows, fwc.F_SP_POS : fwc.F_SP_POS + 3] = v[:, 0:3]
-            ff[rows, fwc.F_SP_YAW] = v[:, 3]
-            modes, sp_kind = (fwc.MODE_ABS,) * 4, fwc.KIND_POSITION
+            block[:, fwc.F_SP_POS - o : fwc.F_SP_POS - o + 3] = v[:, 0:3]
+            block[:, fwc.F_SP_YAW - o] = v[:, 3]
+            modes = (fwc.MODE_ABS,) * 4 + (fwc.MODE_DISABLE, fwc.KIND_POSITION)
         elif kind == "velocity":
-            ff[rows, fwc.F_SP_VEL : fwc.F_SP_VEL + 3] = v[:, 0:3]
-            ff[rows, fwc.F_SP_YAWRATE] = v[:, 3]
-            modes, sp_kind = (fwc.MODE_VELOCITY,) * 4, fwc.KIND_VELOCITY
+            block[:, fwc.F_SP_VEL - o : fwc.F_SP_VEL - o + 3] = v[:, 0:3]
+            block[:, fwc.F_SP_YAWRATE - o] = v[:, 3]
+            modes = (fwc.MODE_VELOCITY,) * 4 + (fwc.MODE_DISABLE, fwc.KIND_VELOCITY)
         else:
-            ff[rows, fwc.F_SP_POS : fwc.F_SP_POS + 3] = v[:, 0:3]
-            ff[rows, fwc.F_SP_VEL : fwc.F_SP_VEL + 3] = v[:, 3:6]
-            ff[rows, fwc.F_SP_ACC : fwc.F_SP_ACC + 3] = v[:, 6:9]
-            ff[rows, fwc.F_SP_YAW] = v[:, 9]
-            modes, sp_kind = (fwc.MODE_ABS,) * 4, fwc.KIND_FULLSTATE
-        for col, mode in zip((fwc.I_MODE_X, fwc.I_MODE_Y, fwc.I_MODE_Z, fwc.I_MODE_YAW), modes):
-            fi[rows, col] = mode
-        fi[rows, fwc.I_MODE_RP] = fwc.MODE_DISABLE
-        fi[rows, fwc.I_SP_KIND] = sp_kind
+            block[:, fwc.F_SP_POS - o : fwc.F_SP_POS - o + 3] = v[:, 0:3]
+            block[:, fwc.F_SP_VEL - o : fwc.F_SP_VEL - o + 3] = v[:, 3:6]
+            block[:, fwc.F_SP_ACC - o : fwc.F_SP_ACC - o + 3] = v[:, 6:9]
+            block[:, fwc.F_SP_YAW - o] = v[:, 9]
+            modes = (fwc.MODE_ABS,) * 4 + (fwc.MODE_DISABLE, fwc.KIND_FULLSTATE)
+        ff[rows, fwc.F_SP_POS : fwc.F_SP_THRUST + 1] = block
         ff[rows, fwc.F_SP_TIME] = now
-        fi[rows, fwc.I_PRIORITY] = fwc.PRIO_STREAM
-        fi[rows, fwc.I_HL_STATE] = fwc.HL_IDLE
+        fi[rows[:, None], _STREAM_INT_COLUMNS] = (*modes, fwc.PRIO_STREAM, fwc.HL_IDLE)
 
     def set_rpm(self, rpm: dict) -> None:
         """Low-level path: ``{drone_id: (4,) rpm}`` rotor-speed commands for M1..M4 that
