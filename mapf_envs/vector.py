@@ -402,7 +402,8 @@ class CrazyflieMapfVectorEnv(VectorEnv):
         b, n = self.num_worlds, self.n
         est = self.fleet.estimate()
         truth = self.fleet.truth()
-        crashed = np.asarray(self.fleet.status().crashed, dtype=bool).reshape(b, n)[worlds]
+        # the crash flags without status(): that one names every drone's crash reason
+        crashed = self.fleet.physics.contacts.crashed.reshape(b, n)[worlds]
         shape = (b, n)
         t = self.fleet.time - self._t0[worlds]
         tb = self._tables

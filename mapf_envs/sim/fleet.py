@@ -533,10 +533,10 @@ class Fleet:
         if self._world_rngs is None:
             return self.rng.standard_normal((n_upd, self.n, N_NOISE))
         per = self.n // self.n_worlds
-        out = np.empty((n_upd, self.n, N_NOISE))
+        buf = np.empty((self.n_worlds, n_upd, per, N_NOISE))
         for w, r in enumerate(self._world_rngs):
-            out[:, w * per : (w + 1) * per] = r.standard_normal((n_upd, per, N_NOISE))
-        return out
+            r.standard_normal(out=buf[w])
+        return buf.transpose(1, 0, 2, 3).reshape(n_upd, self.n, N_NOISE)
 
     def one_world_options(self) -> dict:
         """The constructor options (except drones, starts, seed, hovering) of a one-world
