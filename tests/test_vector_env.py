@@ -279,3 +279,21 @@ def test_send_setpoints_equals_send_of_the_commands(kind):
         bad = vals.copy()
         bad[1, 0:3] = 200.0 if kind != "velocity" else 5.0
         fleets[1].send_setpoints(kind, ids, bad)
+
+
+def test_sampled_scenarios_are_planned_ahead_by_the_pool():
+    from mapf_envs.scenarios import random_scenario
+
+    def sampler(rng):
+        return random_scenario(int(rng.integers(1000)), density=0.0)
+
+    venv = mapf_envs.vector_env(2, scenario=sampler, action="velocity", start="hover",
+                                max_cycles=3)  # fmt: skip
+    venv.reset(seed=0)
+    first = [p.waypoints[0][0].tolist() for p in venv.plans]
+    for _ in range(7):
+        venv.step(np.zeros((venv.num_envs, 4)))
+    st = venv.stats()
+    assert st["episodes"] == 2 + 2 * 2 and st["resets"] == st["episodes"]
+    assert [p.waypoints[0][0].tolist() for p in venv.plans] != first  # new scenarios
+    venv.close()
