@@ -297,3 +297,17 @@ def test_sampled_scenarios_are_planned_ahead_by_the_pool():
     assert st["episodes"] == 2 + 2 * 2 and st["resets"] == st["episodes"]
     assert [p.waypoints[0][0].tolist() for p in venv.plans] != first  # new scenarios
     venv.close()
+
+
+def test_floor_start_worlds_reset_taken_off():
+    venv = mapf_envs.vector_env(2, scenario="arena-1", action="velocity", start="floor",
+                                max_cycles=3)  # fmt: skip
+    venv.reset(seed=0)
+    starts = np.tile(venv.scenario.start_positions(), (2, 1))
+    for _ in range(3):
+        obs, _, _, trunc, infos = venv.step(np.zeros((venv.num_envs, 4)))
+    assert trunc.all() and np.all(infos["plan_time"] == 0.0)
+    # the new episodes start where the ParallelEnv's do: taken off, at the starts
+    np.testing.assert_allclose(obs[:, 0:3], starts, atol=0.15)
+    assert np.all(venv.fleet.status().motors_on)
+    venv.close()
