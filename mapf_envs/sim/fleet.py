@@ -324,18 +324,80 @@ def pybullet_absorb_prepare_bundle(b, more, pb_step, step, u, noise) -> tuple[in
 # ----------------------------------------------------------------------------------------
 
 
-#: firmware int columns a streaming setpoint writes: the four axis modes, the roll/pitch
-#: mode, the setpoint kind, the priority and the high-level state (stopped)
-_STREAM_INT_COLUMNS = np.array(
-    [fwc.I_MODE_X, fwc.I_MODE_Y, fwc.I_MODE_Z, fwc.I_MODE_YAW, fwc.I_MODE_RP, fwc.I_SP_KIND,
-     fwc.I_PRIORITY, fwc.I_HL_STATE]
-)  # fmt: skip
-
 _SETPOINT_NAMES = {
     "position": "PositionSetpoint",
     "velocity": "VelocitySetpoint",
     "fullstate": "FullStateSetpoint",
 }
+
+
+_SETPOINT_KINDS = {"position": 0, "velocity": 1, "fullstate": 2}
+
+
+@njit(cache=True)
+def _stream_setpoints(ff, fi, rpm_mode, ids, v, kind, now, limits) -> tuple[int, int, int]:
+    """:meth:`Fleet.send_setpoints` in one call: check every row first (returns (error
+    code, row, 0) at the first bad one, nothing written), then write each drone's
+    streaming setpoint as the firmware's intake does (locked drones and drones under a
+    higher priority left alone). Returns (0, -1, number of locked drones)."""
+    max_pos, max_speed, max_yaw_rate, max_acc = limits[0], limits[1], limits[2], limits[3]
+    n = ff.shape[0]
+    for j in range(ids.shape[0]):
+        for c in range(v.shape[1]):
+            if not math.isfinite(v[j, c]):
+                return 1, j, 0
+        if ids[j] < 0 or ids[j] >= n:
+            return 2, j, 0
+        if kind != 1 and max(abs(v[j, 0]), abs(v[j, 1]), abs(v[j, 2])) > max_pos:
+            return 3, j, 0
+        if kind == 1:
+            if math.sqrt(v[j, 0] ** 2 + v[j, 1] ** 2 + v[j, 2] ** 2) > max_speed:
+                return 4, j, 0
+            if abs(v[j, 3]) > max_yaw_rate:
+                return 5, j, 0
+        if kind == 2:
+            if math.sqrt(v[j, 3] ** 2 + v[j, 4] ** 2 + v[j, 5] ** 2) > max_speed:
+                return 4, j, 0
+            if math.sqrt(v[j, 6] ** 2 + v[j, 7] ** 2 + v[j, 8] ** 2) > max_acc:
+                return 6, j, 0
+    locked = 0
+    for j in range(ids.shape[0]):
+        i = ids[j]
+        rpm_mode[i] = False
+        if fi[i, fwc.I_LOCKED] != 0:
+            locked += 1
+            continue
+        if fwc.PRIO_STREAM < fi[i, fwc.I_PRIORITY]:
+            continue
+        for c in range(fwc.F_SP_POS, fwc.F_SP_THRUST + 1):
+            ff[i, c] = 0.0
+        if kind == 0:
+            for c in range(3):
+                ff[i, fwc.F_SP_POS + c] = v[j, c]
+            ff[i, fwc.F_SP_YAW] = v[j, 3]
+            mode, sp_kind = fwc.MODE_ABS, fwc.KIND_POSITION
+        elif kind == 1:
+            for c in range(3):
+                ff[i, fwc.F_SP_VEL + c] = v[j, c]
+            ff[i, fwc.F_SP_YAWRATE] = v[j, 3]
+            mode, sp_kind = fwc.MODE_VELOCITY, fwc.KIND_VELOCITY
+        else:
+            for c in range(3):
+                ff[i, fwc.F_SP_POS + c] = v[j, c]
+                ff[i, fwc.F_SP_VEL + c] = v[j, 3 + c]
+                ff[i, fwc.F_SP_ACC + c] = v[j, 6 + c]
+            ff[i, fwc.F_SP_YAW] = v[j, 9]
+            mode, sp_kind = fwc.MODE_ABS, fwc.KIND_FULLSTATE
+        fi[i, fwc.I_MODE_X] = mode
+        fi[i, fwc.I_MODE_Y] = mode
+        fi[i, fwc.I_MODE_Z] = mode
+        fi[i, fwc.I_MODE_YAW] = mode
+        fi[i, fwc.I_MODE_RP] = fwc.MODE_DISABLE
+        fi[i, fwc.I_SP_KIND] = sp_kind
+        ff[i, fwc.F_SP_TIME] = now
+        fi[i, fwc.I_PRIORITY] = fwc.PRIO_STREAM
+        fi[i, fwc.I_HL_STATE] = fwc.HL_IDLE
+    return 0, -1, locked
 
 
 def _copy_rows(dst: object, src: object, rows: slice, n: int, per: int) -> None:
@@ -701,68 +763,36 @@ class Fleet:
         (k, 4) x, y, z m, yaw rad), ``"velocity"`` ((k, 4) vx, vy, vz m/s world, yaw rate
         rad/s) or ``"fullstate"`` ((k, 10) position m, velocity m/s, acceleration m/s^2,
         yaw rad; body rates 0); ``ids`` (k,) distinct drone indices."""
-        ids = np.asarray(ids, dtype=np.int64)
-        v = np.asarray(values, dtype=float)
-        width = {"position": 4, "velocity": 4, "fullstate": 10}.get(kind)
-        if width is None:
+        ids = np.ascontiguousarray(ids, dtype=np.int64)
+        v = np.ascontiguousarray(values, dtype=np.float64)
+        code = _SETPOINT_KINDS.get(kind)
+        if code is None:
             raise ValueError(f"send_setpoints: kind must be position, velocity or fullstate, "
                              f"got {kind!r}")  # fmt: skip
-        if v.shape != (len(ids), width) or not np.all(np.isfinite(v)):
-            raise ValueError(f"send_setpoints: values must be finite with shape "
-                             f"({len(ids)}, {width}), got {v.shape}")  # fmt: skip
-        if len(ids) and (ids.min() < 0 or ids.max() >= self.n):
-            raise ValueError(f"send_setpoints: drone ids must lie in 0..{self.n - 1}")
+        width = 10 if kind == "fullstate" else 4
+        if v.shape != (len(ids), width) or ids.ndim != 1:
+            raise ValueError(f"send_setpoints: values must have shape ({len(ids)}, {width}), "
+                             f"got {v.shape}")  # fmt: skip
         lim = self.limits
-
-        def refuse(mask: np.ndarray, what: str) -> None:
-            if mask.any():
-                raise ValueError(f"drone {int(ids[np.argmax(mask)])}: {what}")
-
-        if kind in ("position", "fullstate"):
-            refuse(np.abs(v[:, 0:3]).max(axis=1) > lim.max_abs_position,
-                   f"target beyond max_abs_position {lim.max_abs_position} m")  # fmt: skip
-        if kind == "velocity":
-            refuse(np.sqrt((v[:, 0:3] ** 2).sum(axis=1)) > lim.max_speed,
-                   f"speed exceeds max_speed {lim.max_speed} m/s")  # fmt: skip
-            refuse(np.abs(v[:, 3]) > lim.max_yaw_rate,
-                   f"yaw rate exceeds max_yaw_rate {lim.max_yaw_rate} rad/s")  # fmt: skip
-        if kind == "fullstate":
-            refuse(np.sqrt((v[:, 3:6] ** 2).sum(axis=1)) > lim.max_speed,
-                   f"speed exceeds max_speed {lim.max_speed} m/s")  # fmt: skip
-            refuse(
-                np.sqrt((v[:, 6:9] ** 2).sum(axis=1)) > lim.max_acceleration,
-                f"acceleration exceeds max_acceleration {lim.max_acceleration} m/s^2",
-            )
-        self._rpm_mode[ids] = False
+        limits = np.array([lim.max_abs_position, lim.max_speed, lim.max_yaw_rate,
+                           lim.max_acceleration])  # fmt: skip
         fw = self.firmware
-        fi, ff = fw._fw_i, fw._fw_f
-        locked = fi[ids, fwc.I_LOCKED] != 0
-        now = self.time
-        if locked.any():
-            for i in ids[locked].tolist():
+        err, j, n_locked = _stream_setpoints(fw._fw_f, fw._fw_i, self._rpm_mode, ids, v, code,
+                                             self.time, limits)  # fmt: skip
+        if err:
+            what = {
+                1: "setpoint values must be finite",
+                2: f"unknown drone id: expected an int in 0..{self.n - 1}",
+                3: f"target beyond max_abs_position {lim.max_abs_position} m",
+                4: f"speed exceeds max_speed {lim.max_speed} m/s",
+                5: f"yaw rate exceeds max_yaw_rate {lim.max_yaw_rate} rad/s",
+                6: f"acceleration exceeds max_acceleration {lim.max_acceleration} m/s^2",
+            }[err]
+            raise ValueError(f"drone {int(ids[j])}: {_SETPOINT_NAMES[kind]} {what}")
+        if n_locked:
+            now = self.time
+            for i in ids[fw._fw_i[ids, fwc.I_LOCKED] != 0].tolist():
                 fw.events.append((now, i, f"{_SETPOINT_NAMES[kind]} refused: drone is locked"))
-        ok = ~locked & (fi[ids, fwc.I_PRIORITY] <= fwc.PRIO_STREAM)
-        rows, v = (ids, v) if ok.all() else (ids[ok], v[ok])
-        # the setpoint block F_SP_POS .. F_SP_THRUST is zeroed, then the kind's fields set
-        block = np.zeros((len(rows), fwc.F_SP_THRUST + 1 - fwc.F_SP_POS))
-        o = fwc.F_SP_POS
-        if kind == "position":
-            block[:, fwc.F_SP_POS - o : fwc.F_SP_POS - o + 3] = v[:, 0:3]
-            block[:, fwc.F_SP_YAW - o] = v[:, 3]
-            modes = (fwc.MODE_ABS,) * 4 + (fwc.MODE_DISABLE, fwc.KIND_POSITION)
-        elif kind == "velocity":
-            block[:, fwc.F_SP_VEL - o : fwc.F_SP_VEL - o + 3] = v[:, 0:3]
-            block[:, fwc.F_SP_YAWRATE - o] = v[:, 3]
-            modes = (fwc.MODE_VELOCITY,) * 4 + (fwc.MODE_DISABLE, fwc.KIND_VELOCITY)
-        else:
-            block[:, fwc.F_SP_POS - o : fwc.F_SP_POS - o + 3] = v[:, 0:3]
-            block[:, fwc.F_SP_VEL - o : fwc.F_SP_VEL - o + 3] = v[:, 3:6]
-            block[:, fwc.F_SP_ACC - o : fwc.F_SP_ACC - o + 3] = v[:, 6:9]
-            block[:, fwc.F_SP_YAW - o] = v[:, 9]
-            modes = (fwc.MODE_ABS,) * 4 + (fwc.MODE_DISABLE, fwc.KIND_FULLSTATE)
-        ff[rows, fwc.F_SP_POS : fwc.F_SP_THRUST + 1] = block
-        ff[rows, fwc.F_SP_TIME] = now
-        fi[rows[:, None], _STREAM_INT_COLUMNS] = (*modes, fwc.PRIO_STREAM, fwc.HL_IDLE)
 
     def set_rpm(self, rpm: dict) -> None:
         """Low-level path: ``{drone_id: (4,) rpm}`` rotor-speed commands for M1..M4 that
