@@ -132,17 +132,24 @@ def vector_section(worlds: int = 64, seconds: float = 4.0) -> None:
     ceil_par = _rate(lambda: batch_par.step(2.0), seconds) * venv.num_envs * 1000
     v_rate2 = _rate(lambda: venv.step(zero), seconds) * venv.num_envs  # against load drift
     v_rate = max(v_rate, v_rate2)
+    pv = mapf_envs.vector_env(worlds, scenario="arena-1", action="velocity", start="hover",
+                              parallel_worlds=True)  # fmt: skip
+    pv.reset(seed=0)
+    v_par = _rate(lambda: pv.step(zero), seconds) * venv.num_envs
+    pv.close()
     ceiling = max(ceil, ceil_par)
     per_step = int(round(500 / 50))
     print(f"\nvector_env({worlds} worlds of arena-1, numpy, velocity), zero actions, "
           f"{venv.num_envs} slots:")  # fmt: skip
-    print(f"  vector_env            {v_rate:>12,.0f} agent-steps/s")
+    print(f"  vector_env            {v_rate:>12,.0f} agent-steps/s (parallel_worlds=True: "
+          f"{v_par:,.0f})")  # fmt: skip
+    best = max(v_rate, v_par)
     print(f"  one parallel_env      {p_rate:>12,.0f} agent-steps/s   vector / parallel = "
-          f"{v_rate / p_rate:.1f}x")  # fmt: skip
+          f"{best / p_rate:.1f}x")  # fmt: skip
     print(f"  batched fleet alone   {ceil:>12,.0f} drone-steps/s serial, {ceil_par:,.0f} "
           f"parallel (2 s chunks)")  # fmt: skip
-    print(f"  vector_env's share of the ceiling: {v_rate * per_step / ceiling:.0%} "
-          f"({v_rate * per_step:,.0f} drone-steps/s)")  # fmt: skip
+    print(f"  vector_env's share of the ceiling: {best * per_step / ceiling:.0%} "
+          f"({best * per_step:,.0f} drone-steps/s)")  # fmt: skip
     venv.close()
     batch.close()
     batch_par.close()

@@ -130,7 +130,9 @@ class CrazyflieMapfVectorEnv(VectorEnv):
     """``num_worlds`` worlds of the ParallelEnv as one VectorEnv of agent slots (module
     docstring). ``env_options`` are the ParallelEnv's (:class:`mapf_envs.env.
     CrazyflieMapfEnv`; not ``backend``, ``render_mode`` or ``obs_type="dict"``), plus
-    ``end_on_crash`` (bool, default False) and ``pool_threads`` (int, default 1)."""
+    ``end_on_crash`` (bool, default False), ``pool_threads`` (int, default 1) and
+    ``parallel_worlds`` (bool, default False: the fleet's serial kernel; True spreads the
+    worlds over numba's threads, which pays only on an otherwise idle machine)."""
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
 
@@ -142,6 +144,7 @@ class CrazyflieMapfVectorEnv(VectorEnv):
         physics: str = "numpy",
         end_on_crash: bool = False,
         pool_threads: int = 1,
+        parallel_worlds: bool = False,
         **env_options,
     ) -> None:
         if isinstance(num_worlds, bool) or not isinstance(num_worlds, (int, np.integer)):
@@ -168,6 +171,7 @@ class CrazyflieMapfVectorEnv(VectorEnv):
         self.num_envs = self.num_worlds * self.n
         self.action_type = action
         self.end_on_crash = bool(end_on_crash)
+        self.parallel_worlds = bool(parallel_worlds)
         self.single_observation_space = proto.observation_space(proto.possible_agents[0])
         self.single_action_space = proto.action_space(proto.possible_agents[0])
         self.observation_space = spaces.Box(
@@ -306,10 +310,10 @@ class CrazyflieMapfVectorEnv(VectorEnv):
         a = dict(self._backend_args)
         n = a.pop("n")
         starts = np.tile(self.scenario.start_positions(), (self.num_worlds, 1))
-        # the serial kernel: at one env step per call (10 physics steps) numba's thread pool
-        # costs more than it gains (measured on 2 cores: 1.2 M vs 0.17 M drone-steps/s)
+        # serial by default: at one env step per call (10 physics steps) numba's thread pool
+        # cost more than it gained on the shared 2-core machine (1.2 M vs 0.17 M drone-steps/s)
         return Fleet(n * self.num_worlds, seed=seeds, starts=starts, hovering=True,
-                     n_worlds=self.num_worlds, parallel=False, **a)  # fmt: skip
+                     n_worlds=self.num_worlds, parallel=self.parallel_worlds, **a)  # fmt: skip
 
     # ------------------------------------------------------------------ stepping
     def step(self, actions):
