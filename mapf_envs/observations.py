@@ -161,30 +161,6 @@ def _k_nearest(pos, vel, k):
     return rel_p, rel_v
 
 
-def build_observations(
-    est_pos: np.ndarray,
-    est_vel: np.ndarray,
-    rpy: np.ndarray,
-    ref_pos: np.ndarray,
-    ref_vel: np.ndarray,
-    goal: np.ndarray,
-    time_to_go: np.ndarray,
-    k: int,
-    low: np.ndarray,
-    high: np.ndarray,
-) -> np.ndarray:
-    """(N, D) float32 flat observations of all drones, saturated at (low, high)."""
-    nbr_p, nbr_v = k_nearest(est_pos, est_vel, k)
-    n = len(est_pos)
-    flat = np.concatenate(
-        [est_pos, est_vel, rpy, ref_pos, ref_vel, goal, time_to_go[:, None],
-         nbr_p.reshape(n, -1), nbr_v.reshape(n, -1)],
-        axis=1,
-    )  # fmt: skip
-    np.clip(flat, low, high, out=flat)
-    return flat.astype(np.float32)
-
-
 def split_observation(flat: np.ndarray, k: int) -> dict[str, np.ndarray]:
     """A flat observation (D,) as the Dict variant's fields (views)."""
     out = {name: flat[sl] for name, sl in observation_layout(k).items()}
