@@ -322,7 +322,7 @@ def _train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bc-episodes", type=int, default=8, help="expert episodes (default 8)")
     p.add_argument("--dagger", type=int, default=0, help="DAgger rounds after cloning")
     p.add_argument("--slots", type=int, default=48,
-                   help="agent slots per worker, filled with batched worlds (default 48)")
+                   help="agent slots per worker, batched worlds (default 48)")  # fmt: skip
     p.add_argument("--workers", "-j", type=int, default=1, help="env processes (default 1)")
     p.add_argument("--eval-every", type=int, default=10_000, help="steps between evals")
     p.add_argument(
