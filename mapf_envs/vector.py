@@ -36,7 +36,7 @@ every live slot truncated) or when no drone of it flies any more (or, with
 truncated). An ended world is reset in the same step: its slots return the new episode's
 first observation, and ``infos["final_obs"]`` (with the mask ``infos["_final_obs"]``) holds
 the observations the ended episode finished with (``infos["final_plan_time"]`` their plan
-times, s).
+times, s; ``infos["final_info"]`` the infos of that last step, arrays as below).
 
 Resets never stall the batch for long: every world's next episode (its seed, its scenario
 from ``scenario`` if that is a sampler, the CCBS plan from the plan cache, its drones
@@ -367,6 +367,8 @@ class CrazyflieMapfVectorEnv(VectorEnv):
             infos["final_obs"] = obs.copy()
             infos["_final_obs"] = np.repeat(ended, n)
             infos["final_plan_time"] = infos["plan_time"].copy()
+            infos["final_info"] = {k: v.copy() for k, v in infos.items() if k[0] != "_"
+                                   and not k.startswith("final")}  # fmt: skip
             self._reset_worlds(done_worlds.tolist(), obs, infos)
         return (obs, rew.reshape(-1).astype(np.float64), terminated.reshape(-1),
                 truncated.reshape(-1), infos)  # fmt: skip

@@ -265,3 +265,17 @@ def test_worker_processes_concatenate_their_slots():
         assert dones.all() and infos[3]["reset_info"]["scenario"] == "arena-solo"
     finally:
         vec.close()
+
+
+def test_batched_evaluation_equals_the_benchmark_flights():
+    from controllers.bench import run_episode
+    from controllers.rl.train import evaluate_batched
+
+    seeds = [0, 1]
+    one_by_one = [
+        run_episode(load_policy(PRETRAINED), "arena-2", seed=s,
+                    env_options={"start": "hover"})[1].avg_error
+        for s in seeds
+    ]  # fmt: skip
+    batched = evaluate_batched(PRETRAINED, ["arena-2"], seeds)
+    assert batched == pytest.approx(float(np.mean(one_by_one)), rel=1e-5)

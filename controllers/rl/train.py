@@ -128,18 +128,63 @@ def evaluate(
 ) -> float:
     """Mean average tracking error (m, estimate vs plan) of a policy file (or of the
     ``controller`` name/class) over scenarios x seeds; numpy physics, Loco noise, hover
-    start."""
+    start. A policy file flies every seed of a scenario at once (:func:`evaluate_batched`);
+    a controller flies :func:`controllers.bench.run_episode` flights."""
     from controllers.bench import run_episode
-    from controllers.rl import policy as pol
 
     if controller is None:
-        pol._CACHE.clear()
-        controller = pol.load_policy(policy_path)
+        return evaluate_batched(policy_path, scenarios, seeds)
     errs = []
     for sc in scenarios:
         for s in seeds:
             _, m, _ = run_episode(controller, sc, seed=s, env_options={"start": "hover"})
             errs.append(m.avg_error)
+    return float(np.mean(errs))
+
+
+def evaluate_batched(policy_path: str | Path, scenarios: Sequence[str],
+                     seeds: Sequence[int]) -> float:  # fmt: skip
+    """:func:`evaluate` of a policy file with the seeds of a scenario as the worlds of one
+    vector env (world i seeded ``seeds[i]``: the flights of ``run_episode``, hover start)
+    and the policy applied to all slots at once: the mean over every world's first episode
+    of its drones' tracking errors (m, estimate vs plan, every step from plan time 0)."""
+    import mapf_envs
+    from controllers.rl import policy as pol
+    from controllers.rl.spaces import decode_action
+    from controllers.rl.vec import group_features
+    from mapf_envs.observations import observation_layout
+
+    pol._CACHE.clear()
+    pf = pol.read_policy(policy_path)
+    ref = observation_layout(0)["ref_pos"]
+    errs: list[float] = []
+    for sc in scenarios:
+        b = len(seeds)
+        venv = mapf_envs.vector_env(b, scenario=sc, action=pf.action.action_type,
+                                    physics="numpy", localization="lps", start="hover",
+                                    log_commands=False)  # fmt: skip
+        try:
+            obs, info = venv.reset(seed=[int(s) for s in seeds])
+            n = venv.n
+            sums = info["tracking_error"].reshape(b, n).sum(axis=1)
+            samples = np.ones(b)
+            open_ = np.ones(b, dtype=bool)
+            while open_.any():
+                feats = group_features(pf.features, venv, obs, venv.plan_time)
+                a = decode_action(pf.action, pf.actor(feats), obs[:, ref])
+                obs, _, _, _, info = venv.step(a)
+                err = info["tracking_error"]
+                if "final_info" in info:
+                    ended = info["_final_obs"].reshape(b, n)[:, 0]
+                    err = np.where(info["_final_obs"], info["final_info"]["tracking_error"], err)
+                else:
+                    ended = np.zeros(b, dtype=bool)
+                sums += np.where(open_, err.reshape(b, n).sum(axis=1), 0.0)
+                samples += open_
+                open_ &= ~ended
+            errs.extend((sums / (n * samples)).tolist())  # each flight's average error
+        finally:
+            venv.close()
     return float(np.mean(errs))
 
 
