@@ -272,8 +272,8 @@ def test_send_setpoints_equals_send_of_the_commands(kind):
         f.step(0.1)
     fleets[0].send({int(i): make(r) for i, r in zip(ids, vals.tolist())})
     fleets[1].send_setpoints(kind, ids, vals)
-    for a, b in zip(fleets[0].firmware.state_arrays(), fleets[1].firmware.state_arrays()):
-        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(fleets[0].firmware.state, fleets[1].firmware.state)
+    np.testing.assert_array_equal(fleets[0].physics.body, fleets[1].physics.body)
     assert fleets[0].firmware.events == fleets[1].firmware.events
     with pytest.raises(ValueError, match="drone 2"):
         bad = vals.copy()
