@@ -655,8 +655,9 @@ class Fleet:
     def _after_block(self) -> None:
         """Lock the firmware of newly crashed drones; collect firmware events."""
         self.firmware.poll_events()
-        crashed = self.physics.contacts.crashed
-        new = crashed & ~self._locked_crash
+        new = self.physics.contact["crashed"] > self._locked_crash  # crashed, not yet locked
+        if not new.any():  # the usual block: nothing to do (a cheap test, every call)
+            return
         for i in np.flatnonzero(new):
             reason = REASON_NAMES[int(self.physics.contacts.reason[i])]
             t = float(self.physics.contacts.crash_step[i]) * self.dt
