@@ -26,6 +26,11 @@ Neighbours are all other drones of the scenario (crashed ones too: they are stil
 
 :class:`ReferenceTable` samples every agent's plan at one time in one array op (the same
 values as :meth:`planners.plan.Plan.position` / ``velocity``).
+
+:func:`observe_worlds` computes everything of one instant (observations, tracking errors,
+separations, crashes, goal flags) for B worlds of N drones at once, arrays (B, N, ...);
+the ParallelEnv calls it with B = 1 and the vector env with its worlds, so both give the
+same numbers to the last bit.
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mapf_envs.metrics import _min_separation
 from planners.jitcache import njit
 from planners.plan import Plan
 
@@ -155,30 +161,6 @@ def _k_nearest(pos, vel, k):
     return rel_p, rel_v
 
 
-def build_observations(
-    est_pos: np.ndarray,
-    est_vel: np.ndarray,
-    rpy: np.ndarray,
-    ref_pos: np.ndarray,
-    ref_vel: np.ndarray,
-    goal: np.ndarray,
-    time_to_go: np.ndarray,
-    k: int,
-    low: np.ndarray,
-    high: np.ndarray,
-) -> np.ndarray:
-    """(N, D) float32 flat observations of all drones, saturated at (low, high)."""
-    nbr_p, nbr_v = k_nearest(est_pos, est_vel, k)
-    n = len(est_pos)
-    flat = np.concatenate(
-        [est_pos, est_vel, rpy, ref_pos, ref_vel, goal, time_to_go[:, None],
-         nbr_p.reshape(n, -1), nbr_v.reshape(n, -1)],
-        axis=1,
-    )  # fmt: skip
-    np.clip(flat, low, high, out=flat)
-    return flat.astype(np.float32)
-
-
 def split_observation(flat: np.ndarray, k: int) -> dict[str, np.ndarray]:
     """A flat observation (D,) as the Dict variant's fields (views)."""
     out = {name: flat[sl] for name, sl in observation_layout(k).items()}
@@ -188,11 +170,13 @@ def split_observation(flat: np.ndarray, k: int) -> dict[str, np.ndarray]:
 
 
 @njit(cache=True)
-def _table_at(times, pos, vel, t):
+def _table_rows(times, pos, vel, t_rows):
+    """Row i of the table sampled at its own time ``t_rows[i]`` (s)."""
     n, k = times.shape
     out_p = np.empty((n, 3))
     out_v = np.empty((n, 3))
     for i in range(n):
+        t = t_rows[i]
         idx = -1
         for j in range(k):
             if times[i, j] <= t:
@@ -246,7 +230,7 @@ class ReferenceTable:
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Reference positions (N, 3) m and velocities (N, 3) m/s at plan time t (s)."""
-        return _table_at(self.times, self.pos, self.vel, float(t))
+        return _table_rows(self.times, self.pos, self.vel, np.full(len(self.times), float(t)))
 
     def segment_end(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """End waypoint of the current segment: positions (N, 3) m and times (N,) s (the
@@ -255,3 +239,178 @@ class ReferenceTable:
         j = np.clip(idx + 1, 0, self.times.shape[1] - 1)
         rows = np.arange(len(j))
         return self.pos[rows, j], self.times[rows, j]
+
+
+# ---------------------------------------------------------------------- B worlds at once
+@dataclass(frozen=True)
+class WorldTables:
+    """The plans of B worlds of N agents, padded to one length K: ``times`` (B, N, K) s,
+    ``pos`` / ``vel`` (B, N, K, 3) m, m/s (as :class:`ReferenceTable`), ``goal`` (B, N, 3)
+    m, ``arrival`` (B, N) s (planned arrival times)."""
+
+    times: np.ndarray
+    pos: np.ndarray
+    vel: np.ndarray
+    goal: np.ndarray
+    arrival: np.ndarray
+
+    @classmethod
+    def from_plans(cls, plans: list[Plan], k: int | None = None) -> WorldTables:
+        """Stack the plans of B worlds (each of N agents); ``k`` pads to at least k waypoints."""
+        tabs = [ReferenceTable.from_plan(p) for p in plans]
+        k = max([k or 0] + [t.times.shape[1] for t in tabs])
+        b, n = len(plans), plans[0].n_agents
+        out = cls(
+            np.empty((b, n, k)), np.empty((b, n, k, 3)), np.zeros((b, n, k, 3)),
+            np.empty((b, n, 3)), np.empty((b, n)),
+        )  # fmt: skip
+        for w, (p, t) in enumerate(zip(plans, tabs)):
+            out.set_world(w, p, t)
+        return out
+
+    def set_world(self, w: int, plan: Plan, table: ReferenceTable | None = None) -> None:
+        """Write world ``w``'s plan into the stack (in place; its waypoint count must fit)."""
+        t = table or ReferenceTable.from_plan(plan)
+        k = t.times.shape[1]
+        if k > self.times.shape[2] or plan.n_agents != self.times.shape[1]:
+            raise ValueError(f"world {w}: plan of {plan.n_agents} agents x {k} waypoints does "
+                             f"not fit {self.times.shape[1:]}")  # fmt: skip
+        self.times[w, :, :k] = t.times
+        self.times[w, :, k:] = t.times[:, -1:]
+        self.pos[w, :, :k] = t.pos
+        self.pos[w, :, k:] = t.pos[:, -1:]
+        self.vel[w] = 0.0
+        self.vel[w, :, :k] = t.vel
+        self.goal[w] = [plan.goal(i) for i in range(plan.n_agents)]
+        self.arrival[w] = [plan.arrival_time(i) for i in range(plan.n_agents)]
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One instant of B worlds of N drones (arrays (B, N, ...)): ``flat`` observations
+    (B, N, D) float32; positions (m) ``est_pos``, ``true_pos``, ``ref_pos``; ``ref_vel``
+    m/s; ``error`` / ``error_true`` (m, estimate / truth vs plan); ``sep`` (normalised min
+    separation); ``violation`` (sep < 1); ``crashed``; ``reached_now`` (the on-time goal
+    reached at this instant, for the first time)."""
+
+    flat: np.ndarray
+    est_pos: np.ndarray
+    true_pos: np.ndarray
+    ref_pos: np.ndarray
+    ref_vel: np.ndarray
+    error: np.ndarray
+    error_true: np.ndarray
+    sep: np.ndarray
+    violation: np.ndarray
+    crashed: np.ndarray
+    reached_now: np.ndarray
+
+
+@njit(cache=True, error_model="numpy")
+def _observe_kernel(est_pos, est_vel, quat, true_pos, t, tables, shapes, k, bounds, flags,
+                    goal_rule):  # fmt: skip
+    """One instant of B worlds in one call (see :func:`observe_worlds`): ``tables`` =
+    (times, pos, vel, goal, arrival), ``shapes`` = (radius, height), ``bounds`` = (low,
+    high), ``flags`` = (crashed, alive, reached), ``goal_rule`` = (tolerance, window).
+    Returns (flat float32, ref_pos, ref_vel, error, error_true, sep, reached_now)."""
+    times, pos, vel, goal, arrival = tables
+    radius, height = shapes
+    low, high = bounds
+    crashed, alive, reached = flags
+    goal_tol, goal_window = goal_rule
+    b, n = est_pos.shape[0], est_pos.shape[1]
+    d = low.shape[0]
+    flat = np.empty((b, n, d), dtype=np.float32)
+    ref_pos = np.empty((b, n, 3))
+    ref_vel = np.empty((b, n, 3))
+    error = np.empty((b, n))
+    error_true = np.empty((b, n))
+    sep = np.empty((b, n))
+    reached_now = np.zeros((b, n), dtype=np.bool_)
+    row = np.empty(d)
+    for w in range(b):
+        tw = np.full(n, t[w])
+        rp, rv = _table_rows(times[w], pos[w], vel[w], tw)
+        rpy = _quat_to_rpy(quat[w])
+        nbr_p, nbr_v = _k_nearest(est_pos[w], est_vel[w], k)
+        sep[w] = _min_separation(true_pos[w], radius, height)
+        for i in range(n):
+            for c in range(3):
+                row[c] = est_pos[w, i, c]
+                row[3 + c] = est_vel[w, i, c]
+                row[6 + c] = rpy[i, c]
+                row[9 + c] = rp[i, c]
+                row[12 + c] = rv[i, c]
+                row[15 + c] = goal[w, i, c]
+                ref_pos[w, i, c] = rp[i, c]
+                ref_vel[w, i, c] = rv[i, c]
+            row[18] = max(arrival[w, i] - t[w], 0.0)
+            for r in range(k):
+                for c in range(3):
+                    row[19 + 3 * r + c] = nbr_p[i, r, c]
+                    row[19 + 3 * k + 3 * r + c] = nbr_v[i, r, c]
+            for j in range(d):
+                x = row[j]
+                if x < low[j]:
+                    x = low[j]
+                if x > high[j]:
+                    x = high[j]
+                flat[w, i, j] = x
+            e0 = est_pos[w, i, 0] - rp[i, 0]
+            e1 = est_pos[w, i, 1] - rp[i, 1]
+            e2 = est_pos[w, i, 2] - rp[i, 2]
+            error[w, i] = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            e0 = true_pos[w, i, 0] - rp[i, 0]
+            e1 = true_pos[w, i, 1] - rp[i, 1]
+            e2 = true_pos[w, i, 2] - rp[i, 2]
+            error_true[w, i] = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            g0 = est_pos[w, i, 0] - goal[w, i, 0]
+            g1 = est_pos[w, i, 1] - goal[w, i, 1]
+            g2 = est_pos[w, i, 2] - goal[w, i, 2]
+            at_goal = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2) < goal_tol
+            on_time = abs(t[w] - arrival[w, i]) <= goal_window
+            reached_now[w, i] = (at_goal and on_time and not reached[w, i]
+                                 and not crashed[w, i] and alive[w, i])  # fmt: skip
+    return flat, ref_pos, ref_vel, error, error_true, sep, reached_now
+
+
+def observe_worlds(
+    est_pos: np.ndarray,
+    est_vel: np.ndarray,
+    quat: np.ndarray,
+    true_pos: np.ndarray,
+    crashed: np.ndarray,
+    t: np.ndarray,
+    tables: WorldTables,
+    radius: np.ndarray,
+    height: np.ndarray,
+    k: int,
+    low: np.ndarray,
+    high: np.ndarray,
+    alive: np.ndarray,
+    reached: np.ndarray,
+    goal_tolerance: float,
+    goal_window: float,
+) -> Frame:
+    """One instant of B worlds: estimates ``est_pos``, ``est_vel`` (B, N, 3) m, m/s,
+    ``quat`` (B, N, 4), true positions (B, N, 3) m, ``crashed`` (B, N) bool, plan times
+    ``t`` (B,) s; ``radius``, ``height`` (N,) m of the protection cylinders; ``alive`` and
+    ``reached`` (B, N) bool the agents still flying and those that earned the goal bonus
+    (not modified). Observations saturate at (low, high). One compiled call."""
+
+    def f64(a):
+        return np.ascontiguousarray(a, dtype=np.float64)
+
+    def flag(a):
+        return np.ascontiguousarray(a, dtype=np.bool_)
+
+    flat, ref_pos, ref_vel, error, error_true, sep, reached_now = _observe_kernel(
+        f64(est_pos), f64(est_vel), f64(quat), f64(true_pos), f64(t),
+        (f64(tables.times), f64(tables.pos), f64(tables.vel), f64(tables.goal),
+         f64(tables.arrival)),
+        (f64(radius), f64(height)), int(k), (f64(low), f64(high)),
+        (flag(crashed), flag(alive), flag(reached)),
+        (float(goal_tolerance), float(goal_window)),
+    )  # fmt: skip
+    return Frame(flat, est_pos, true_pos, ref_pos, ref_vel, error, error_true, sep, sep < 1.0,
+                 crashed, reached_now)  # fmt: skip

@@ -73,7 +73,7 @@ def test_vec_env_packs_lanes_masks_and_auto_resets():
     vec = PlanTrackingVecEnv(["arena-2"], n_slots=5, seed=0, env_options={"max_cycles": 10})
     obs = vec.reset()
     assert obs.shape == (5, FeatureSpec().size)
-    assert [(lane.scenario, lane.offset) for lane in vec._lanes] == [("arena-2", 0), ("arena-2", 2)]
+    assert [(g.scenario, g.offset, g.venv.num_worlds) for g in vec._groups] == [("arena-2", 0, 2)]
     assert np.all(obs[4] == 0) and vec.reset_infos[4] == {"mask": False}
     for k in range(10):
         obs, rew, dones, infos = vec.step(np.zeros((5, 4)))
@@ -87,7 +87,7 @@ def test_vec_env_packs_lanes_masks_and_auto_resets():
     assert vec.episodes == 4
     vec.set_scenarios(["arena-3"])  # curriculum: every lane ends, packed anew
     obs, rew, dones, infos = vec.step(np.zeros((5, 4)))
-    assert dones[:4].all() and [lane.scenario for lane in vec._lanes] == ["arena-3"]
+    assert dones[:4].all() and [g.scenario for g in vec._groups] == ["arena-3"]
     assert infos[0]["reset_info"]["scenario"] == "arena-3" and infos[4] == {"mask": False}
     vec.close()
 
@@ -265,3 +265,17 @@ def test_worker_processes_concatenate_their_slots():
         assert dones.all() and infos[3]["reset_info"]["scenario"] == "arena-solo"
     finally:
         vec.close()
+
+
+def test_batched_evaluation_equals_the_benchmark_flights():
+    from controllers.bench import run_episode
+    from controllers.rl.train import evaluate_batched
+
+    seeds = [0, 1]
+    one_by_one = [
+        run_episode(load_policy(PRETRAINED), "arena-2", seed=s,
+                    env_options={"start": "hover"})[1].avg_error
+        for s in seeds
+    ]  # fmt: skip
+    batched = evaluate_batched(PRETRAINED, ["arena-2"], seeds)
+    assert batched == pytest.approx(float(np.mean(one_by_one)), rel=1e-5)

@@ -9,9 +9,11 @@ result.best_path, result.curve, result.steps_to_target
 or ``mapf-envs train --scenario arena-1 --steps 100000 --out runs/rl``.
 
 One shared policy flies every drone: each drone is one sub-env slot of
-:class:`~controllers.rl.vec.PlanTrackingVecEnv` (``n_slots`` per worker process,
+:class:`~controllers.rl.vec.PlanTrackingVecEnv` (``n_slots`` per worker process, default
+48, filled with worlds of the stage's scenarios that step together in batched fleets;
 ``workers`` processes), so a step of the VecEnv is one step of every slot and SB3's
-timesteps count slot-steps (agent-steps, masked slots included).
+timesteps count slot-steps (agent-steps, masked slots included). PPO collects
+``rollout`` samples (default 1536) per update whatever the slot count.
 
 Curriculum: ``stages``, each a set of scenarios and a share of the steps; at a stage's
 first step the VecEnv switches to its scenarios (every lane ends and is packed anew).
@@ -77,7 +79,10 @@ class TrainConfig:
     init: str = "bc"
     out: str = "runs/rl"
     seed: int = 0
-    n_slots: int = 6
+    n_slots: int = 48
+    """agent slots per worker: worlds of the stage's scenarios in batched fleets"""
+    rollout: int = 1536
+    """PPO samples per rollout (all slots together): n_steps = rollout // slots"""
     workers: int = 1
     learning_rate: float | None = None
     """default: 3e-4 from scratch, 1e-4 after behaviour cloning"""
@@ -123,18 +128,63 @@ def evaluate(
 ) -> float:
     """Mean average tracking error (m, estimate vs plan) of a policy file (or of the
     ``controller`` name/class) over scenarios x seeds; numpy physics, Loco noise, hover
-    start."""
+    start. A policy file flies every seed of a scenario at once (:func:`evaluate_batched`);
+    a controller flies :func:`controllers.bench.run_episode` flights."""
     from controllers.bench import run_episode
-    from controllers.rl import policy as pol
 
     if controller is None:
-        pol._CACHE.clear()
-        controller = pol.load_policy(policy_path)
+        return evaluate_batched(policy_path, scenarios, seeds)
     errs = []
     for sc in scenarios:
         for s in seeds:
             _, m, _ = run_episode(controller, sc, seed=s, env_options={"start": "hover"})
             errs.append(m.avg_error)
+    return float(np.mean(errs))
+
+
+def evaluate_batched(policy_path: str | Path, scenarios: Sequence[str],
+                     seeds: Sequence[int]) -> float:  # fmt: skip
+    """:func:`evaluate` of a policy file with the seeds of a scenario as the worlds of one
+    vector env (world i seeded ``seeds[i]``: the flights of ``run_episode``, hover start)
+    and the policy applied to all slots at once: the mean over every world's first episode
+    of its drones' tracking errors (m, estimate vs plan, every step from plan time 0)."""
+    import mapf_envs
+    from controllers.rl import policy as pol
+    from controllers.rl.spaces import decode_action
+    from controllers.rl.vec import group_features
+    from mapf_envs.observations import observation_layout
+
+    pol._CACHE.clear()
+    pf = pol.read_policy(policy_path)
+    ref = observation_layout(0)["ref_pos"]
+    errs: list[float] = []
+    for sc in scenarios:
+        b = len(seeds)
+        venv = mapf_envs.vector_env(b, scenario=sc, action=pf.action.action_type,
+                                    physics="numpy", localization="lps", start="hover",
+                                    log_commands=False)  # fmt: skip
+        try:
+            obs, info = venv.reset(seed=[int(s) for s in seeds])
+            n = venv.n
+            sums = info["tracking_error"].reshape(b, n).sum(axis=1)
+            samples = np.ones(b)
+            open_ = np.ones(b, dtype=bool)
+            while open_.any():
+                feats = group_features(pf.features, venv, obs, venv.plan_time)
+                a = decode_action(pf.action, pf.actor(feats), obs[:, ref])
+                obs, _, _, _, info = venv.step(a)
+                err = info["tracking_error"]
+                if "final_info" in info:
+                    ended = info["_final_obs"].reshape(b, n)[:, 0]
+                    err = np.where(info["_final_obs"], info["final_info"]["tracking_error"], err)
+                else:
+                    ended = np.zeros(b, dtype=bool)
+                sums += np.where(open_, err.reshape(b, n).sum(axis=1), 0.0)
+                samples += open_
+                open_ &= ~ended
+            errs.extend((sums / (n * samples)).tolist())  # each flight's average error
+        finally:
+            venv.close()
     return float(np.mean(errs))
 
 
@@ -186,8 +236,10 @@ def train(cfg: TrainConfig) -> TrainResult:
     env = VecMonitor(vec)
     tb = str(out / "tb") if cfg.tensorboard and _tensorboard_ok() else None
     lr = cfg.learning_rate or (1e-4 if cfg.init != "scratch" else 3e-4)
+    rollout = {"n_steps": max(8, cfg.rollout // vec.num_envs)} if cfg.algo == "ppo" else {}
     if cfg.init in ("scratch", "bc"):
-        model = make_model(cfg.algo, env, seed=cfg.seed, tensorboard_log=tb, learning_rate=lr)
+        model = make_model(cfg.algo, env, seed=cfg.seed, tensorboard_log=tb, learning_rate=lr,
+                           **rollout)  # fmt: skip
     else:
         from stable_baselines3 import PPO, SAC
 

@@ -42,6 +42,7 @@ into different ``step()`` calls gives the same result too.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numba
 import numpy as np
@@ -63,6 +64,7 @@ from mapf_envs.commands import (
     goto_peak_speed,
     group,
 )
+from mapf_envs.sim import firmware as fwc
 from mapf_envs.sim.firmware import MOTOR_POSITIONS, MOTOR_SPIN, Firmware, FirmwareConfig
 from mapf_envs.sim.params import CrazyflieParams, EffectFlags
 from mapf_envs.sim.physics_numpy import REASON_NAMES, NumpyPhysics
@@ -82,8 +84,91 @@ from mapf_envs.sim.step import (
     run_numpy_block_parallel,
 )
 from mapf_envs.vehicle import Estimate, FleetLimits, FleetStatus, State
+from planners.jitcache import njit
 
 __all__ = ["Estimate", "Fleet", "FleetLimits", "FleetStatus", "State"]
+
+
+_SETPOINT_KINDS = {"position": 0, "velocity": 1, "fullstate": 2}
+_SETPOINT_NAMES = {
+    "position": "PositionSetpoint",
+    "velocity": "VelocitySetpoint",
+    "fullstate": "FullStateSetpoint",
+}
+
+
+@njit(cache=True)
+def _stream_setpoints(fw, rpm_mode, ids, v, kind, now, limits) -> tuple[int, int, int]:
+    """:meth:`Fleet.send_setpoints` in one call on the FIRMWARE records ``fw``: check every
+    row first (returns (error code, row, 0) at the first bad one, nothing written), then
+    write each drone's streaming setpoint as the firmware's intake does (locked drones and
+    drones under a higher priority left alone). Returns (0, -1, number of locked drones)."""
+    max_pos, max_speed, max_yaw_rate, max_acc = limits[0], limits[1], limits[2], limits[3]
+    n = fw.shape[0]
+    for j in range(ids.shape[0]):
+        for c in range(v.shape[1]):
+            if not math.isfinite(v[j, c]):
+                return 1, j, 0
+        if ids[j] < 0 or ids[j] >= n:
+            return 2, j, 0
+        if kind != 1 and max(abs(v[j, 0]), abs(v[j, 1]), abs(v[j, 2])) > max_pos:
+            return 3, j, 0
+        if kind == 1:
+            if math.sqrt(v[j, 0] ** 2 + v[j, 1] ** 2 + v[j, 2] ** 2) > max_speed:
+                return 4, j, 0
+            if abs(v[j, 3]) > max_yaw_rate:
+                return 5, j, 0
+        if kind == 2:
+            if math.sqrt(v[j, 3] ** 2 + v[j, 4] ** 2 + v[j, 5] ** 2) > max_speed:
+                return 4, j, 0
+            if math.sqrt(v[j, 6] ** 2 + v[j, 7] ** 2 + v[j, 8] ** 2) > max_acc:
+                return 6, j, 0
+    locked = 0
+    for j in range(ids.shape[0]):
+        i = ids[j]
+        rpm_mode[i] = False
+        f = fw[i]
+        if f.locked:
+            locked += 1
+            continue
+        if fwc.PRIO_STREAM < f.priority:
+            continue
+        for c in range(3):  # the setpoint values a new setpoint clears (SETPOINT_VALUES)
+            f.sp_pos[c] = 0.0
+            f.sp_vel[c] = 0.0
+            f.sp_acc[c] = 0.0
+        f.sp_yaw = 0.0
+        f.sp_yawrate = 0.0
+        f.sp_roll = 0.0
+        f.sp_pitch = 0.0
+        f.sp_thrust = 0.0
+        if kind == 0:
+            for c in range(3):
+                f.sp_pos[c] = v[j, c]
+            f.sp_yaw = v[j, 3]
+            mode, sp_kind = fwc.MODE_ABS, fwc.KIND_POSITION
+        elif kind == 1:
+            for c in range(3):
+                f.sp_vel[c] = v[j, c]
+            f.sp_yawrate = v[j, 3]
+            mode, sp_kind = fwc.MODE_VELOCITY, fwc.KIND_VELOCITY
+        else:
+            for c in range(3):
+                f.sp_pos[c] = v[j, c]
+                f.sp_vel[c] = v[j, 3 + c]
+                f.sp_acc[c] = v[j, 6 + c]
+            f.sp_yaw = v[j, 9]
+            mode, sp_kind = fwc.MODE_ABS, fwc.KIND_FULLSTATE
+        f.mode_x = mode
+        f.mode_y = mode
+        f.mode_z = mode
+        f.mode_yaw = mode
+        f.mode_rp = fwc.MODE_DISABLE
+        f.sp_kind = sp_kind
+        f.sp_time = now
+        f.priority = fwc.PRIO_STREAM
+        f.hl_state = fwc.HL_IDLE
+    return 0, -1, locked
 
 
 def default_starts(n: int, hovering: bool, spacing: float = 0.5) -> np.ndarray:
@@ -103,7 +188,11 @@ class Fleet:
         physics: ``"numpy"`` (numba, fused loop) or ``"pybullet"``.
         rate_hz: physics and firmware tick rate (default 500 Hz).
         localization: ``"lps"`` (Loco positioning model, ``lps``) or ``"perfect"``.
-        seed: seed of the one ``numpy.random.Generator`` all noise comes from.
+        seed: seed of the one ``numpy.random.Generator`` all noise comes from; or one
+            seed per world (a sequence of ``n_worlds`` ints): world w then draws its
+            initial positioning state and its slice of every noise draw from its own
+            Generator, exactly what a one-world ``Fleet(seed=seed[w])`` of the same drones
+            would draw (see :meth:`reset_worlds`, :meth:`load_worlds`).
         starts: (N, 3) m start positions (default: :func:`default_starts`). Drones on the
             floor rest with their centre at half the collision height (0.0125 m).
         obstacles: (M, 2, 3) axis-aligned boxes (min corner, max corner), m, shared by all
@@ -127,7 +216,7 @@ class Fleet:
         physics: str = "pybullet",
         rate_hz: float = 500,
         localization: str = "lps",
-        seed: int | None = 0,
+        seed: int | Sequence[int | None] | None = 0,
         starts: np.ndarray | None = None,
         obstacles: np.ndarray | None = None,
         arena=None,
@@ -176,7 +265,8 @@ class Fleet:
                 f"lps.update_hz ({lps.update_hz}) must divide rate_hz ({self.rate_hz})"
             )
         self._spu = int(round(spu))
-        self.rng = np.random.default_rng(seed)
+        self._world_rngs = self._per_world_rngs(seed)
+        self.rng = np.random.default_rng(seed) if self._world_rngs is None else None
 
         per_world = n // self.n_worlds
         if starts is None:
@@ -187,6 +277,7 @@ class Fleet:
         if hovering and np.any(starts[:, 2] <= self.params.collision_height):
             raise ValueError("hovering=True needs starts above the floor")
 
+        self._obstacles, self._arena = obstacles, arena
         common = dict(
             rate_hz=self.rate_hz,
             params=self.params,
@@ -213,7 +304,7 @@ class Fleet:
         self.firmware.reset(body.pos, np.zeros(n), np.full(n, bool(hovering)))
 
         self._lps_config = positioning_config(lps, self._spu)
-        self._positioning = stationary_records(n, lps, self.rng)
+        self._positioning = self._stationary_records(lps)
         write_estimate_range(self.physics.body, self._positioning, lps.perfect, True, 0, n)
         # drones on the floor: the HL has saved the estimate as its last setpoint (as at
         # every 100 Hz tick of an idle planner), so a first Takeoff plans from it
@@ -240,6 +331,119 @@ class Fleet:
             ph.body, ph.contact, self._positioning, self.firmware.state, ph.work, ph.new_pose,
             ph.worlds, ph.boxes, ph.config, self._lps_config, self.firmware.config_record,
         )  # fmt: skip
+
+    # ------------------------------------------------------------------ per-world seeds
+    def _per_world_rngs(self, seed) -> list[np.random.Generator] | None:
+        """One Generator per world when ``seed`` is a sequence of ``n_worlds`` seeds, else
+        None (one Generator for the whole fleet)."""
+        if seed is None or isinstance(seed, (int, np.integer)):
+            return None
+        seeds = list(seed)
+        if len(seeds) != self.n_worlds:
+            raise ValueError(
+                f"seed: expected one seed per world ({self.n_worlds}), got {len(seeds)}"
+            )
+        for v in seeds:
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer))):
+                raise ValueError(f"seed: each world's seed must be an int or None, got {v!r}")
+        return [np.random.default_rng(v) for v in seeds]
+
+    def _world_slice(self, w: int) -> slice:
+        per = self.n // self.n_worlds
+        return slice(w * per, (w + 1) * per)
+
+    def _stationary_records(self, lps: LpsConfig) -> np.ndarray:
+        """The initial positioning records: from the fleet's Generator, or world by world
+        from the worlds' Generators (what one-world fleets would draw)."""
+        if self._world_rngs is None:
+            return stationary_records(self.n, lps, self.rng)
+        per = self.n // self.n_worlds
+        return np.concatenate([stationary_records(per, lps, r) for r in self._world_rngs])
+
+    def _draw_noise(self, n_upd: int) -> np.ndarray:
+        """(n_upd, N, N_NOISE) standard normals for the next block: from the fleet's
+        Generator, or each world's slice from its own Generator."""
+        if self._world_rngs is None:
+            return self.rng.standard_normal((n_upd, self.n, N_NOISE))
+        per = self.n // self.n_worlds
+        buf = np.empty((self.n_worlds, n_upd, per, N_NOISE))
+        for w, r in enumerate(self._world_rngs):
+            r.standard_normal(out=buf[w])
+        return buf.transpose(1, 0, 2, 3).reshape(n_upd, self.n, N_NOISE)
+
+    def one_world_options(self) -> dict:
+        """The constructor options (except drones, starts, seed, hovering) of a one-world
+        fleet like each of this fleet's worlds: what :meth:`reset_worlds` builds."""
+        return dict(
+            n_drones=self.n // self.n_worlds, physics=self.physics_name, rate_hz=self.rate_hz,
+            obstacles=self._obstacles, arena=self._arena, effects=self.effects,
+            params=self.params, lps=self.lps, firmware=self.firmware.config,
+            limits=self.limits,
+        )  # fmt: skip
+
+    def reset_worlds(self, worlds, starts: np.ndarray, seeds, hovering: bool) -> None:
+        """Start the worlds ``worlds`` (ints) afresh at the current time, the others
+        untouched: each as a new one-world fleet seeded ``seeds[j]`` with its drones at
+        ``starts[j]`` ((len(worlds), n_per_world, 3) m), hovering there (rotors at hover
+        speed, the high-level commander holding) or on the floor below them, motors off.
+        World ``worlds[j]`` then draws its noise from that seed's Generator (needs a fleet
+        built with one seed per world)."""
+        worlds = [int(w) for w in worlds]
+        starts = np.asarray(starts, dtype=float)
+        per = self.n // self.n_worlds
+        if starts.shape != (len(worlds), per, 3):
+            raise ValueError(
+                f"reset_worlds: starts must have shape ({len(worlds)}, {per}, 3), got "
+                f"{starts.shape}"
+            )
+        if len(seeds) != len(worlds):
+            raise ValueError(f"reset_worlds: {len(worlds)} worlds but {len(seeds)} seeds")
+        opts = self.one_world_options()
+        sources = [
+            Fleet(**opts, seed=seeds[j], starts=starts[j], hovering=hovering)
+            for j in range(len(worlds))
+        ]
+        self.load_worlds(worlds, sources)
+
+    def load_worlds(self, worlds, sources: list[Fleet], adopt_clock: bool = False) -> None:
+        """Copy one-world fleets into the worlds ``worlds``: every per-drone record (body,
+        contacts, positioning, firmware, scratch) and the source's Generator (the world
+        draws its noise from it from now on), the other worlds untouched. The sources'
+        firmware clocks (setpoint, plan, trajectory and event times) are shifted to this
+        fleet's time, so a source stepped elsewhere (a take-off flown ahead) continues here
+        as it would have. ``adopt_clock``: instead, this fleet's clock jumps to the first
+        source's (before the first step only), which makes that world's continuation
+        bit-identical to the source's own."""
+        if self._world_rngs is None:
+            raise ValueError("load_worlds: the fleet needs one seed per world (seed=[...])")
+        if self.physics_name != "numpy":
+            raise ValueError("load_worlds: physics='numpy' only")
+        per = self.n // self.n_worlds
+        if adopt_clock and sources:
+            if self.steps != 0:
+                raise ValueError("load_worlds(adopt_clock=True) only before the first step")
+            self.steps = sources[0].steps
+            self.physics.steps = sources[0].physics.steps
+        for w, src in zip(worlds, sources, strict=True):
+            if not 0 <= w < self.n_worlds:
+                raise ValueError(f"load_worlds: world {w} not in 0..{self.n_worlds - 1}")
+            if src.n != per or src.n_worlds != 1 or src.physics_name != "numpy":
+                raise ValueError(f"load_worlds: a source must be a one-world numpy fleet of {per}")
+            rows = self._world_slice(w)
+            ph, sph = self.physics, src.physics
+            ph.body[rows] = sph.body
+            ph.contact[rows] = sph.contact
+            ph.work[rows] = sph.work
+            self._positioning[rows] = src._positioning
+            fs = self.firmware.state
+            fs[rows] = src.firmware.state
+            shift = self.time - src.time
+            if shift != 0.0:
+                for name in ("sp_time", "plan_t0", "traj_t0", "event_time"):
+                    fs[name][rows] += shift
+            self._locked_crash[rows] = src._locked_crash
+            self.firmware._trajs[rows] = [dict(t) for t in src.firmware._trajs]
+            self._world_rngs[w] = src._world_rngs[0] if src._world_rngs else src.rng
 
     # ------------------------------------------------------------------ properties
     @property
@@ -318,6 +522,44 @@ class Fleet:
         self._rpm_mode[i] = True
         self._rpm_override[i] = cmd.rpm
 
+    def send_setpoints(self, kind: str, ids: np.ndarray, values: np.ndarray) -> None:
+        """Streaming setpoints for many drones at once, without a command object each: the
+        same checks (:class:`FleetLimits`) and the same firmware state as :meth:`send` of
+        the equivalent commands at the current time. ``kind``: ``"position"`` (values
+        (k, 4) x, y, z m, yaw rad), ``"velocity"`` ((k, 4) vx, vy, vz m/s world, yaw rate
+        rad/s) or ``"fullstate"`` ((k, 10) position m, velocity m/s, acceleration m/s^2,
+        yaw rad; body rates 0); ``ids`` (k,) distinct drone indices."""
+        ids = np.ascontiguousarray(ids, dtype=np.int64)
+        v = np.ascontiguousarray(values, dtype=np.float64)
+        code = _SETPOINT_KINDS.get(kind)
+        if code is None:
+            raise ValueError(f"send_setpoints: kind must be position, velocity or fullstate, "
+                             f"got {kind!r}")  # fmt: skip
+        width = 10 if kind == "fullstate" else 4
+        if v.shape != (len(ids), width) or ids.ndim != 1:
+            raise ValueError(f"send_setpoints: values must have shape ({len(ids)}, {width}), "
+                             f"got {v.shape}")  # fmt: skip
+        lim = self.limits
+        limits = np.array([lim.max_abs_position, lim.max_speed, lim.max_yaw_rate,
+                           lim.max_acceleration])  # fmt: skip
+        fw = self.firmware
+        err, j, n_locked = _stream_setpoints(fw.state, self._rpm_mode, ids, v, code, self.time,
+                                             limits)  # fmt: skip
+        if err:
+            what = {
+                1: "setpoint values must be finite",
+                2: f"unknown drone id: expected an int in 0..{self.n - 1}",
+                3: f"target beyond max_abs_position {lim.max_abs_position} m",
+                4: f"speed exceeds max_speed {lim.max_speed} m/s",
+                5: f"yaw rate exceeds max_yaw_rate {lim.max_yaw_rate} rad/s",
+                6: f"acceleration exceeds max_acceleration {lim.max_acceleration} m/s^2",
+            }[err]
+            raise ValueError(f"drone {int(ids[j])}: {_SETPOINT_NAMES[kind]} {what}")
+        if n_locked:
+            now = self.time
+            for i in ids[fw.state["locked"][ids]].tolist():
+                fw.events.append((now, i, f"{_SETPOINT_NAMES[kind]} refused: drone is locked"))
+
     def set_rpm(self, rpm: dict) -> None:
         """Low-level path: ``{drone_id: (4,) rpm}`` rotor-speed commands for M1..M4 that
         bypass the firmware (held until changed; the motor lag still applies), or
@@ -376,7 +618,7 @@ class Fleet:
         if not self.lps.perfect:
             n_upd = (self.steps + k - 1) // self._spu - (self.steps - 1) // self._spu
         if n_upd:
-            noise = self.rng.standard_normal((n_upd, self.n, N_NOISE))
+            noise = self._draw_noise(n_upd)
         else:  # draw nothing: the stream must not depend on how time is cut into calls
             noise = np.zeros((1, self.n, N_NOISE))
         if self.physics_name == "numpy":
@@ -413,8 +655,9 @@ class Fleet:
     def _after_block(self) -> None:
         """Lock the firmware of newly crashed drones; collect firmware events."""
         self.firmware.poll_events()
-        crashed = self.physics.contacts.crashed
-        new = crashed & ~self._locked_crash
+        new = self.physics.contact["crashed"] > self._locked_crash  # crashed, not yet locked
+        if not new.any():  # the usual block: nothing to do (a cheap test, every call)
+            return
         for i in np.flatnonzero(new):
             reason = REASON_NAMES[int(self.physics.contacts.reason[i])]
             t = float(self.physics.contacts.crash_step[i]) * self.dt
