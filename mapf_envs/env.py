@@ -65,6 +65,16 @@ the Loco anchors, the room extends beyond it, and with Loco's errors (outliers o
 All agents are truncated when the plan time reaches ``makespan + time_margin``
 (default 5 s) or after ``max_cycles`` steps.
 
+Stepping after every agent has left (all terminated or truncated, ``agents == []``) is
+allowed and does nothing: the simulation does not advance and ``step`` returns five
+empty dicts (PettingZoo's dicts are keyed by the live agents, and there are none).
+SuperSuit's ``black_death_v3`` relies on this: it ends the episode only at the step
+whose agents are all terminated *and* truncated, which an empty step is, so PettingZoo's
+SB3 recipe (``black_death_v3`` -> ``pettingzoo_env_to_vec_env_v1`` ->
+``concat_vec_envs_v1``) trains on this env unchanged. ``step`` before the first
+``reset`` raises RuntimeError; actions must be a dict ``{agent: action}`` (TypeError
+otherwise) of real numbers (complex values raise ValueError, never truncated).
+
 Infos (per agent, every step)
 -----------------------------
 ``pos`` true position (m; the estimate on backends without ground truth), ``est_pos``,
@@ -91,6 +101,7 @@ import math
 import sys
 import types
 import warnings
+from collections.abc import Mapping
 
 import numpy as np
 from gymnasium import spaces
@@ -101,13 +112,20 @@ from mapf_envs import actions as act
 from mapf_envs import observations as ob
 from mapf_envs.backend import Backend, SimBackend, take_off
 from mapf_envs.commands import Command, RpmSetpoint
-from mapf_envs.metrics import FlightLog, min_separation
+from mapf_envs.metrics import FlightLog
 from mapf_envs.rewards import RewardWeights, step_rewards
 from mapf_envs.scenarios import DEFAULT_SCENARIO, Scenario, get_scenario, plan_scenario
 from mapf_envs.vehicle import CRAZYFLIE_MAX_RPM
 from planners.ccbs import CCBSConfig
 
 START_MODES = ("floor", "hover")
+
+#: setpoint action types: their commands from (n, d) SI actions and drone indices
+_SETPOINT_COMMANDS = {
+    "position": act.position_commands,
+    "velocity": act.velocity_commands,
+    "fullstate": act.fullstate_commands,
+}
 OBS_TYPES = ("flat", "dict")
 
 
@@ -212,6 +230,7 @@ class CrazyflieMapfEnv(ParallelEnv):
         self.n = sc.n_agents
         self.plan = plan_scenario(sc, self.planner_config)  # raises PlanningError early
         self._table = ob.ReferenceTable.from_plan(self.plan)
+        self._tables = ob.WorldTables.from_plans([self.plan])
         self._arrival = np.array([self.plan.arrival_time(i) for i in range(self.n)])
         self._goal = np.array([self.plan.goal(i) for i in range(self.n)])
         self._radius = np.array([s.radius for s in sc.shapes])
@@ -243,7 +262,8 @@ class CrazyflieMapfEnv(ParallelEnv):
         self._obs_low, self._obs_high = ob.observation_bounds(sc.arena, k_nearest,
                                                               self.plan.makespan)  # fmt: skip
         self.np_random = None
-        self.command_log: dict[str, list] = {a: [] for a in self.possible_agents}
+        self._command_log: dict[str, list] = {a: [] for a in self.possible_agents}
+        self._pending_log: list[tuple] = []
         self._renderer = None
         self._t0 = 0.0
         self._cycles = 0
@@ -310,7 +330,11 @@ class CrazyflieMapfEnv(ParallelEnv):
         if seed is not None or self.np_random is None:
             self.np_random, _ = seeding.np_random(seed)
         fleet_seed = int(self.np_random.integers(2**31 - 1))
-        self.plan = plan_scenario(self.scenario, self.planner_config)  # cached
+        plan = plan_scenario(self.scenario, self.planner_config)  # cached
+        if plan is not self.plan:
+            self.plan = plan
+            self._table = ob.ReferenceTable.from_plan(plan)
+            self._tables = ob.WorldTables.from_plans([plan])
         starts = self.scenario.start_positions()
         if start == "hover":
             self.backend.reset(starts, True, fleet_seed)
@@ -325,7 +349,8 @@ class CrazyflieMapfEnv(ParallelEnv):
         self._reached = np.zeros(self.n, dtype=bool)
         self._prev_segment = np.full(self.n, -2)
         self.agents = list(self.possible_agents)
-        self.command_log = {a: [] for a in self.possible_agents}
+        self._command_log = {a: [] for a in self.possible_agents}
+        self._pending_log = []
         self._log_t, self._log_est, self._log_true = [], [], []
         self._crash_time = np.full(self.n, np.nan)
         frame = self._observe(0.0)
@@ -336,8 +361,14 @@ class CrazyflieMapfEnv(ParallelEnv):
     def step(self, actions: dict):
         """PettingZoo step: send the live agents' actions, advance ``1 / control_hz`` s; returns
         (obs, rewards, terminations, truncations, infos)."""
-        if not self.agents:
-            raise RuntimeError("step() called with no live agents: call reset()")
+        if self.np_random is None:
+            raise RuntimeError("step() called before reset()")
+        if not isinstance(actions, Mapping):
+            raise TypeError(
+                f"step(): actions must be a dict {{agent: action}}, got {type(actions).__name__}"
+            )
+        if not self.agents:  # every agent has left: nothing happens (module docstring)
+            return {}, {}, {}, {}, {}
         live = self.agents
         ids = [self._index[a] for a in live]
         for a in actions:
@@ -346,10 +377,7 @@ class CrazyflieMapfEnv(ParallelEnv):
         missing = [a for a in live if a not in actions]
         if missing:
             raise ValueError(f"step(): no action for live agents {missing}")
-        try:
-            raw = np.asarray([actions[a] for a in live], dtype=float)
-        except (TypeError, ValueError) as err:
-            raise ValueError(f"step(): actions must be arrays of numbers: {err}") from err
+        raw = act.as_action_array([actions[a] for a in live], live)
         d = len(self._act_low)
         if raw.shape != (len(live), d):
             raise ValueError(
@@ -387,8 +415,29 @@ class CrazyflieMapfEnv(ParallelEnv):
             self.render()
         return obs, rewards, terminations, truncations, infos
 
+    @property
+    def command_log(self) -> dict[str, list]:
+        """Every command sent in the episode per agent, as (plan time s, command) pairs
+        (module docstring). Setpoint actions are logged as arrays and made into command
+        objects when this is read."""
+        if self._pending_log:
+            names, log = self.possible_agents, self._command_log
+            for t, kind, ids, a in self._pending_log:
+                for i, c in _SETPOINT_COMMANDS[kind](a, ids).items():
+                    log[names[i]].append((t, c))
+            self._pending_log = []
+        return self._command_log
+
     def _send(self, a: np.ndarray, ids: list[int], live: list[str]) -> None:
         kind = self.action_type
+        fleet = getattr(self.backend, "fleet", None)
+        if kind in _SETPOINT_COMMANDS and hasattr(fleet, "send_setpoints"):
+            # the simulated fleet takes the setpoints as one array (the same firmware state
+            # as the commands): no command object per drone and step
+            fleet.send_setpoints(kind, ids, a)
+            if self.log_commands:
+                self._pending_log.append((self.plan_time, kind, ids, a))
+            return
         if kind == "rpm":
             targets = act.rpm_targets(a, ids)
             self.backend.set_rpm(targets)
@@ -417,6 +466,7 @@ class CrazyflieMapfEnv(ParallelEnv):
         through the backend, logged in ``command_log`` like the actions' commands. The
         commands are checked (unknown agents, invalid fields) before any is sent."""
         batches: list[tuple[int, list]] = []
+        log = self.command_log  # the earlier setpoints first
         for agent, cmds in commands.items():
             self._check_agent(agent)
             seq = list(cmds) if isinstance(cmds, (list, tuple)) else [cmds]
@@ -429,40 +479,39 @@ class CrazyflieMapfEnv(ParallelEnv):
             for c in seq:
                 self.backend.send({i: c})
                 if self.log_commands:
-                    self.command_log[self.possible_agents[i]].append((t, c))
+                    log[self.possible_agents[i]].append((t, c))
 
     # ------------------------------------------------------------------ observing
     def _observe(self, t: float) -> dict:
-        """Everything of one instant for all drones, as arrays (one op per quantity)."""
+        """Everything of one instant for all drones, as arrays (:func:`~mapf_envs.
+        observations.observe_worlds` over this one world: the vector env's numbers)."""
         est = self.backend.estimate()
         truth = self.backend.truth()
         status = self.backend.status()
-        ref_pos, ref_vel = self._table.at(t)
-        rpy = ob.quat_to_rpy(est.quat)
-        ttg = np.maximum(self._arrival - t, 0.0)
-        flat = ob.build_observations(est.pos, est.vel, rpy, ref_pos, ref_vel, self._goal, ttg,
-                                     self.k_nearest, self._obs_low, self._obs_high)  # fmt: skip
-        error = np.linalg.norm(est.pos - ref_pos, axis=1)
-        error_true = np.linalg.norm(truth.pos - ref_pos, axis=1)
-        sep = min_separation(truth.pos, self._radius, self._height)
         crashed = np.asarray(status.crashed, dtype=bool)
+        f = ob.observe_worlds(
+            est.pos[None], est.vel[None], est.quat[None], truth.pos[None], crashed[None],
+            np.array([t]), self._tables, self._radius, self._height, self.k_nearest,
+            self._obs_low, self._obs_high, self._alive[None], self._reached[None],
+            self.goal_tolerance, self.goal_window,
+        )  # fmt: skip
         new_crash = crashed & self._alive
         if new_crash.any():
             self._crash_time[new_crash] = t
-        at_goal = np.linalg.norm(est.pos - self._goal, axis=1) < self.goal_tolerance
-        on_time = np.abs(t - self._arrival) <= self.goal_window
-        reached_now = at_goal & on_time & ~self._reached & ~crashed & self._alive
+        reached_now = f.reached_now[0]
         self._reached |= reached_now
         self._last_est_pos = est.pos
         self._last_true_pos = truth.pos
         self._log_t.append(t)
         self._log_est.append(est.pos)
         self._log_true.append(truth.pos)
+        sep = f.sep[0]
         return {
-            "flat": flat, "est_pos": est.pos, "true_pos": truth.pos, "ref_pos": ref_pos,
-            "ref_vel": ref_vel, "error": error, "error_true": error_true, "sep": sep,
-            "violation": sep < 1.0, "crashed": crashed, "crash_reason": status.crash_reason,
-            "reached_now": reached_now, "t": t,
+            "flat": f.flat[0], "est_pos": est.pos, "true_pos": truth.pos,
+            "ref_pos": f.ref_pos[0], "ref_vel": f.ref_vel[0], "error": f.error[0],
+            "error_true": f.error_true[0], "sep": sep, "violation": f.violation[0],
+            "crashed": crashed, "crash_reason": status.crash_reason, "reached_now": reached_now,
+            "t": t,
         }  # fmt: skip
 
     def _obs_dict(self, frame: dict, names: list[str]) -> dict:

@@ -146,3 +146,24 @@ def test_the_cli_bench_and_simulated_link_take_the_names() -> None:
         assert world.fleet.localization == "mocap" and world.fleet.estimators
     finally:
         world.close()
+
+
+def test_per_world_seeds_and_reset_worlds_carry_the_filters() -> None:
+    """With one seed per world, world w flies as ``Fleet(seed=seeds[w])`` alone, and a world
+    reset by ``reset_worlds`` continues as a fresh one-world fleet, filters included."""
+    per = 2
+    starts = np.array([[0.5, 0.5, 0.5], [1.0, 0.5, 0.5]] * 2)
+    batch = Fleet(2 * per, physics="numpy", localization="loco-tdoa3", seed=[3, 8],
+                  starts=starts, hovering=True, n_worlds=2, parallel=False)  # fmt: skip
+    alone = Fleet(per, physics="numpy", localization="loco-tdoa3", seed=8, starts=starts[2:],
+                  hovering=True)  # fmt: skip
+    for f in (batch, alone):
+        f.step(0.4)
+    np.testing.assert_array_equal(batch.estimate().pos[per:], alone.estimate().pos)
+    batch.reset_worlds([1], starts[None, 2:] + [0.1, 0.2, 0.1], [99], hovering=True)
+    fresh = Fleet(per, physics="numpy", localization="loco-tdoa3", seed=99,
+                  starts=starts[2:] + [0.1, 0.2, 0.1], hovering=True)  # fmt: skip
+    for f in (batch, fresh):
+        f.step(0.5)
+    np.testing.assert_array_equal(batch.estimate().pos[per:], fresh.estimate().pos)
+    np.testing.assert_array_equal(batch.truth().pos[per:], fresh.truth().pos)
