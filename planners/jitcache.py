@@ -7,7 +7,9 @@ This module fixes that for the whole project (``planners``, ``mapf_envs``, ``con
 
 - A kernel's *source stamp* is a hash of its file and of every project module that file
   imports, transitively (read with :mod:`ast`, so nothing is executed). Editing any of them
-  invalidates the kernel; editing an unrelated module does not.
+  invalidates the kernel; editing an unrelated module does not. This module itself does not
+  count: it decides where compiled code is kept, not what it computes, so an edit of it
+  does not throw away every compiled kernel of the project.
 - The cache lives in one per-user directory, apart from the sources, so an install into a
   read-only location still caches:
   ``$MAPF_ENVS_CACHE_DIR``, else ``$XDG_CACHE_HOME/mapf-envs``, else ``~/.cache/mapf-envs``,
@@ -17,6 +19,11 @@ This module fixes that for the whole project (``planners``, ``mapf_envs``, ``con
 Modules with compiled kernels import ``njit`` from here instead of from numba; that installs
 the locator before their first decorator runs. Functions outside the project are left to
 numba's own locators.
+
+:func:`file_kernels` and :func:`is_cached` tell, without importing or compiling anything,
+which cached kernels a source file defines and whether the cache holds a fresh compiled
+copy of one (its index file exists and carries the file's current source stamp); the
+compile notice of the command line (:mod:`mapf_envs.compile_notice`) is built on them.
 """
 
 from __future__ import annotations
@@ -25,8 +32,10 @@ import ast
 import functools
 import hashlib
 import os
+import pickle
 import sys
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numba
@@ -35,7 +44,8 @@ from numba.core import caching
 #: The top-level packages whose files this locator serves, and which count as dependencies.
 PACKAGES: tuple[str, ...] = ("planners", "mapf_envs", "controllers", "real")
 
-_PROJECT_ROOT = Path(__file__).resolve().parent.parent
+_THIS_FILE = Path(__file__).resolve()
+_PROJECT_ROOT = _THIS_FILE.parent.parent
 _extra_roots: list[Path] = []
 
 
@@ -113,7 +123,7 @@ def _imports(path: Path, mtime_ns: int, size: int) -> tuple[Path, ...]:
         if name.split(".")[0] not in served:
             continue
         f = _module_file(top, name)
-        if f is not None and f != path:
+        if f is not None and f != path and f.resolve() != _THIS_FILE:
             found.append(f.resolve())
     return tuple(sorted(set(found)))
 
@@ -169,7 +179,7 @@ class ProjectCacheLocator(caching._CacheLocator):
         path = Path(py_file)
         if not path.is_file() or _owner(path.resolve()) is None:
             return None
-        for cache_dir in (cache_root(), Path(tempfile.gettempdir()) / f"mapf-envs-{os.getuid()}"):
+        for cache_dir in _cache_dirs():
             self = cls(py_func, py_file, cache_dir)
             try:
                 self.ensure_cache_path()
@@ -177,6 +187,115 @@ class ProjectCacheLocator(caching._CacheLocator):
                 continue
             return self
         return None
+
+
+def _cache_dirs() -> tuple[Path, ...]:
+    """The cache roots :meth:`ProjectCacheLocator.from_function` tries, in order."""
+    return (cache_root(), Path(tempfile.gettempdir()) / f"mapf-envs-{os.getuid()}")
+
+
+@dataclass(frozen=True)
+class Kernel:
+    """A cached kernel of a source file, as numba names its cache files.
+
+    ``path``: the source file; ``qualname``: the function's name; ``lineno``: the first line
+    of its definition (its first decorator's line, as ``co_firstlineno`` counts)."""
+
+    path: Path
+    qualname: str
+    lineno: int
+
+    @property
+    def index_name(self) -> str:
+        """The file name of the kernel's cache index (``<module>.<name>-<line>.pyXY.nbi``)."""
+        mod = self.path.stem
+        abi = getattr(sys, "abiflags", "")
+        ver = f"py{sys.version_info.major}{sys.version_info.minor}{abi}"
+        return f"{mod}.{self.qualname}-{self.lineno}.{ver}.nbi"
+
+
+def _decorator_options(dec: ast.expr, dicts: dict[str, dict[str, object]]) -> dict | None:
+    """The keyword options of an ``njit``/``jit`` decorator (literal values only), or None
+    when ``dec`` is not one. ``**NAME`` is resolved through the module's ``dicts``."""
+    call = dec if isinstance(dec, ast.Call) else None
+    func = call.func if call is not None else dec
+    name = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", None)
+    if name not in ("njit", "jit"):
+        return None
+    opts: dict[str, object] = {}
+    for kw in call.keywords if call is not None else ():
+        if kw.arg is None:
+            if isinstance(kw.value, ast.Name):
+                opts.update(dicts.get(kw.value.id, {}))
+        elif isinstance(kw.value, ast.Constant):
+            opts[kw.arg] = kw.value.value
+    return opts
+
+
+def _literal_dicts(tree: ast.Module) -> dict[str, dict[str, object]]:
+    """Module-level ``NAME = dict(k=literal, ...)`` or ``NAME = {"k": literal}`` assignments."""
+    out: dict[str, dict[str, object]] = {}
+    for node in tree.body:
+        if not (isinstance(node, ast.Assign) and len(node.targets) == 1):
+            continue
+        target, value = node.targets[0], node.value
+        if not isinstance(target, ast.Name):
+            continue
+        if isinstance(value, ast.Call) and getattr(value.func, "id", None) == "dict":
+            pairs = [(kw.arg, kw.value) for kw in value.keywords if kw.arg is not None]
+        elif isinstance(value, ast.Dict):
+            pairs = [(k.value, v) for k, v in zip(value.keys, value.values)
+                     if isinstance(k, ast.Constant)]  # fmt: skip
+        else:
+            continue
+        out[target.id] = {k: v.value for k, v in pairs if isinstance(v, ast.Constant)}
+    return out
+
+
+def file_kernels(path: str | Path) -> list[Kernel]:
+    """The module-level kernels of the file ``path`` that numba caches on their own: decorated
+    with ``njit``/``jit`` and ``cache=True``, and not ``inline="always"`` (those are inlined
+    into their callers and have no cache files). Read with :mod:`ast`, nothing is imported;
+    a missing or unparsable file has none."""
+    p = Path(path).resolve()
+    try:
+        tree = ast.parse(p.read_bytes(), filename=str(p))
+    except (OSError, SyntaxError):
+        return []
+    dicts = _literal_dicts(tree)
+    found: list[Kernel] = []
+    for node in tree.body:
+        if not isinstance(node, ast.FunctionDef) or not node.decorator_list:
+            continue
+        for dec in node.decorator_list:
+            opts = _decorator_options(dec, dicts)
+            if opts is not None and opts.get("cache") is True and opts.get("inline") != "always":
+                first = min(d.lineno for d in node.decorator_list)
+                found.append(Kernel(p, node.name, first))
+                break
+    return found
+
+
+def is_cached(kernel: Kernel) -> bool:
+    """Whether the project's cache holds a compiled copy of ``kernel`` for its current source
+    (an index file of this numba version whose source stamp matches and that lists at least
+    one compiled signature). Reads the index only; compiles nothing."""
+    stamp = source_stamp(kernel.path)
+    sub = ProjectCacheLocator.get_suitable_cache_subpath(str(kernel.path))
+    for root in _cache_dirs():
+        index = root / sub / kernel.index_name
+        try:
+            with open(index, "rb") as f:
+                version = pickle.load(f)
+                data = f.read()
+            if version != numba.__version__:
+                continue
+            saved_stamp, overloads = pickle.loads(data)
+        except (OSError, EOFError, pickle.UnpicklingError, ValueError, TypeError):
+            continue
+        if saved_stamp == stamp and overloads:
+            return True
+    return False
 
 
 def install() -> None:

@@ -74,3 +74,84 @@ def test_project_kernels_use_the_project_cache_root():
     assert Path(loc.get_cache_path()).is_relative_to(jitcache.cache_root()) or "mapf-envs-" in (
         loc.get_cache_path()
     )
+
+
+KERNELS_SRC = textwrap.dedent(
+    """
+    import numba
+    from planners.jitcache import njit
+
+    _OPTS = dict(cache=True, error_model="numpy")
+
+
+    @njit(cache=True)
+    def cached(x):
+        return x
+
+
+    @njit(**_OPTS)
+    def cached_by_dict(x):
+        return x
+
+
+    @njit(cache=True, inline="always")
+    def inlined(x):
+        return x
+
+
+    @njit
+    def not_cached(x):
+        return x
+
+
+    @numba.njit(cache=True)
+    def cached_dotted(x):
+        return x
+
+
+    def plain(x):
+        return x
+    """
+)
+
+
+def test_file_kernels_lists_the_separately_cached_kernels(tmp_path):
+    f = tmp_path / "kern.py"
+    f.write_text(KERNELS_SRC)
+    found = {k.qualname: k.lineno for k in jitcache.file_kernels(f)}
+    assert set(found) == {"cached", "cached_by_dict", "cached_dotted"}
+    # numba names the cache files by co_firstlineno: the decorator's line
+    assert KERNELS_SRC.splitlines()[found["cached"] - 1].startswith("@njit(cache=True)")
+    assert jitcache.file_kernels(tmp_path / "missing.py") == []
+
+
+def test_is_cached_follows_the_index_and_its_source_stamp(tmp_path):
+    cache = tmp_path / "cache"
+    _write_demo(tmp_path, 3.0)
+    jitcache.add_root(tmp_path / "jcdemo")
+    a, b = tmp_path / "jcdemo" / "a.py", tmp_path / "jcdemo" / "b.py"
+    env_before = os.environ.get("MAPF_ENVS_CACHE_DIR")
+    os.environ["MAPF_ENVS_CACHE_DIR"] = str(cache)
+    try:
+        kernels = jitcache.file_kernels(a) + jitcache.file_kernels(b)
+        assert [k.qualname for k in kernels] == ["outer", "inner"]
+        assert not any(jitcache.is_cached(k) for k in kernels)  # nothing compiled yet
+        _run(tmp_path, cache)
+        assert all(jitcache.is_cached(k) for k in kernels)
+        _write_demo(tmp_path, 5.0)  # b.py changes: both stamps change
+        assert not any(jitcache.is_cached(k) for k in kernels)
+    finally:
+        if env_before is None:
+            del os.environ["MAPF_ENVS_CACHE_DIR"]
+        else:
+            os.environ["MAPF_ENVS_CACHE_DIR"] = env_before
+
+
+def test_the_locator_itself_is_not_a_dependency_of_the_kernels(tmp_path):
+    _write_demo(tmp_path, 3.0)
+    jitcache.add_root(tmp_path / "jcdemo")
+    a = (tmp_path / "jcdemo" / "a.py").resolve()
+    st = a.stat()
+    deps = jitcache._imports(a, st.st_mtime_ns, st.st_size)
+    # a.py imports planners.jitcache and jcdemo.b: only b counts
+    assert deps == ((tmp_path / "jcdemo" / "b.py").resolve(),)
