@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import os
 
 import pytest
 from test_jitcache import _run, _write_demo
@@ -51,3 +52,22 @@ def test_a_warm_cache_says_nothing_until_a_kernel_module_changes(demo):
 def test_unknown_command_is_named():
     with pytest.raises(ValueError, match="unknown command 'nope'"):
         compile_notice.cold_modules("nope")
+
+
+def test_prepare_fills_a_cold_cache_in_helper_processes(demo, monkeypatch):
+    tmp, _ = demo
+    (tmp / "jcwarm.py").write_text(
+        "import sys\nfrom planners import jitcache\n"
+        f"jitcache.add_root({str(tmp / 'jcdemo')!r})\n\n\n"
+        "def run():\n    from jcdemo.a import outer\n    outer(2.0)\n"
+    )
+    monkeypatch.setenv("PYTHONPATH", f"{tmp}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    monkeypatch.setattr(compile_notice, "WARM_PLANNER", "jcwarm:run")
+    monkeypatch.setitem(compile_notice.WARM_FLEET, "pybullet", "jcwarm:run")
+    out = io.StringIO()
+    assert compile_notice.prepare("demo-kernels", stream=out, jobs=1) > 0.0
+    assert out.getvalue().startswith("compiling kernels, one-time")
+    assert compile_notice.cold_modules("demo-kernels") == []  # the helpers compiled them
+    assert compile_notice.prepare("demo-kernels", stream=out) == 0.0  # warm: nothing to do
+    with pytest.raises(ValueError, match="physics must be one of"):
+        compile_notice.prepare("demo-kernels", physics="mujoco")

@@ -147,11 +147,13 @@ def test_is_cached_follows_the_index_and_its_source_stamp(tmp_path):
             os.environ["MAPF_ENVS_CACHE_DIR"] = env_before
 
 
-def test_the_locator_itself_is_not_a_dependency_of_the_kernels(tmp_path):
-    _write_demo(tmp_path, 3.0)
-    jitcache.add_root(tmp_path / "jcdemo")
-    a = (tmp_path / "jcdemo" / "a.py").resolve()
-    st = a.stat()
-    deps = jitcache._imports(a, st.st_mtime_ns, st.st_size)
-    # a.py imports planners.jitcache and jcdemo.b: only b counts
-    assert deps == ((tmp_path / "jcdemo" / "b.py").resolve(),)
+def test_the_locator_itself_is_not_a_dependency_of_the_kernels():
+    from planners import sipp
+
+    f = Path(sipp.__file__).resolve()
+    st = f.stat()
+    deps = jitcache._imports(f, st.st_mtime_ns, st.st_size)
+    # sipp.py imports planners.geometry, planners.graph and planners.jitcache: the locator
+    # does not count (an edit of it would throw away every compiled kernel)
+    assert Path(jitcache.__file__).resolve() not in deps
+    assert Path(sipp.__file__).resolve().parent / "geometry.py" in deps
