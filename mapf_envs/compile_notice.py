@@ -12,7 +12,7 @@ prints one line to stderr, once per process::
 A module counts as cold when none of its cached kernels has a fresh compiled copy: a
 command compiles the kernels of a module together, so one fresh kernel means the module was
 compiled for the current source. The estimate adds up each cold module's measured compile
-time (``COMPILE_SECONDS``, CPU seconds of one process on an idle 2-core machine), or
+time (``COMPILE_SECONDS``, CPU seconds of one process), or
 ``SECONDS_PER_KERNEL`` per kernel for a module not measured.
 
 :func:`prepare` goes one step further for commands that fly (``demo``, ``bench``): when the
@@ -26,9 +26,7 @@ from __future__ import annotations
 
 import importlib
 import os
-import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import TextIO
 
@@ -170,27 +168,7 @@ def prepare(
         return 0.0
     jobs = max(1, min(len(targets), jobs or os.cpu_count() or 1))
     notice(command, stream, parallel=jobs)
-    t0 = time.perf_counter()
-    todo = list(targets)
-    running: list[subprocess.Popen] = []
-    while todo or running:
-        while todo and len(running) < jobs:
-            running.append(_spawn(todo.pop(0)))
-        running[0].wait()
-        running = [p for p in running if p.poll() is None]
-    return time.perf_counter() - t0
-
-
-def _spawn(target: str) -> subprocess.Popen:
-    """Start ``python -c`` calling the ``module:function`` ``target`` (output discarded)."""
-    module, func = target.split(":")
-    code = f"import importlib; importlib.import_module({module!r}).{func}()"
-    return subprocess.Popen(
-        [sys.executable, "-c", code],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        env=dict(os.environ),
-    )
+    return jitcache.warm_in_processes(targets, jobs)
 
 
 def warm_planner() -> None:

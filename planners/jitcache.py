@@ -33,8 +33,11 @@ import functools
 import hashlib
 import os
 import pickle
+import subprocess
 import sys
 import tempfile
+import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -296,6 +299,33 @@ def is_cached(kernel: Kernel) -> bool:
         if saved_stamp == stamp and overloads:
             return True
     return False
+
+
+def warm_in_processes(targets: Sequence[str], jobs: int | None = None) -> float:
+    """Call each ``"module:function"`` of ``targets`` (no arguments) in a process of its own,
+    at most ``jobs`` at a time (default: the CPU count), and wait for all; returns the wall
+    time (s). Each process compiles into (or loads from) this cache, so kernels that do not
+    call one another compile side by side on a cold cache, and the caller then loads them.
+    Output is discarded and a failing target is skipped: whoever calls its kernels later
+    compiles what is missing."""
+    jobs = max(1, min(len(targets), jobs or os.cpu_count() or 1))
+    t0 = time.perf_counter()
+    todo = list(targets)
+    running: list[subprocess.Popen] = []
+    while todo or running:
+        while todo and len(running) < jobs:
+            module, func = todo.pop(0).split(":")
+            code = f"import importlib; importlib.import_module({module!r}).{func}()"
+            running.append(
+                subprocess.Popen(
+                    [sys.executable, "-c", code],
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                )
+            )
+        running[0].wait()
+        running = [p for p in running if p.poll() is None]
+    return time.perf_counter() - t0
 
 
 def install() -> None:
