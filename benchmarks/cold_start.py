@@ -1,7 +1,7 @@
 """What a new user waits for: the first ``mapf-envs plan`` and ``mapf-envs demo`` of an install.
 
-Run: ``python benchmarks/cold_start.py`` (about 6 min on 2 cores; ``--skip-demo``: about
-1 min; ``--demo-runs 2``: the demo with 2 runs per method instead of 13).
+Run: ``python benchmarks/cold_start.py`` (about 10 min on 2 shared cores; ``--skip-demo``:
+about 2 min; ``--demo-runs 2``: the demo with 2 runs per method instead of 13).
 
 Each command runs twice in a fresh numba cache directory (``MAPF_ENVS_CACHE_DIR``, the
 variable :mod:`planners.jitcache` honours), as a new process each time: *cold* (the cache is
