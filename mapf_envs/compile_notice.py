@@ -34,8 +34,6 @@ from planners import jitcache
 
 _ROOT = Path(__file__).resolve().parent.parent
 
-#: The modules with kernels each command runs (paths from the repository root). A path that
-#: does not exist is skipped, so the list can name a module before or after it moves.
 _PLANNER_MODULES = (
     "planners/graph.py",
     "planners/geometry.py",
