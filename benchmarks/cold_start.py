@@ -111,13 +111,15 @@ def demo_command(out: Path, runs: int | None, jobs: int | None) -> list[str]:
 
 
 def cold_and_warm(name: str, args: list[str], env: dict[str, str], work: Path) -> dict:
-    """Run ``mapf-envs <args>`` cold then warm in a fresh cache directory under ``work``."""
+    """Run ``mapf-envs <args>`` cold then warm in a fresh cache directory under ``work``
+    (``{phase}`` in an argument becomes ``cold`` or ``warm``)."""
     cache = Path(tempfile.mkdtemp(prefix=f"cache-{name}-", dir=work))
     run_env = dict(env, MAPF_ENVS_CACHE_DIR=str(cache))
-    cmd = [sys.executable, "-m", "mapf_envs.cli", *args]
     print(f"{name}: mapf-envs {' '.join(args)}  (cache {cache.name})", flush=True)
     res = {}
     for phase in ("cold", "warm"):
+        # each phase its own output directory: a demo refuses to overwrite results
+        cmd = [sys.executable, "-m", "mapf_envs.cli", *(x.replace("{phase}", phase) for x in args)]
         t = run_timed(cmd, run_env, ROOT, work / f"{name}-{phase}.log")
         print(f"  {phase}: {t.wall_s:.1f} s wall, {t.cpu_s:.1f} s CPU, exit {t.returncode}",
               flush=True)  # fmt: skip
@@ -235,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
         if plan_args:
             results["plan"] = cold_and_warm("plan", plan_args, env, work)
         if not a.skip_demo:
-            args = demo_command(work / "demo-out", a.demo_runs, a.demo_jobs)
+            args = demo_command(work / "demo-out-{phase}", a.demo_runs, a.demo_jobs)
             results["demo"] = cold_and_warm("demo", args, env, work)
         print(f"\nload average after: {os.getloadavg()[0]:.1f}\n")
         print(table(results, targets))
