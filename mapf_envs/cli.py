@@ -273,6 +273,10 @@ def _bench_run(a: argparse.Namespace) -> int:
     print(f"bench: {len(names)} controllers ({', '.join(names)}) x {len(scenarios)} "
           f"scenarios x {a.runs} runs, {a.physics} physics, {a.localization} localization, "
           f"{executor} executor")  # fmt: skip
+    if not a.ray:  # compile before the pool and the progress bar start, not inside them
+        from mapf_envs.compile_notice import prepare
+
+        prepare(a.command, physics=a.physics, jobs=a.jobs)
     res = bench.sweep(
         names, scenarios, a.runs, csv_path, seed=a.seed, physics=a.physics,
         localization=a.localization, jobs=a.jobs, executor=executor, ray_address=a.ray,
@@ -427,6 +431,9 @@ def _train_run(a: argparse.Namespace) -> int:
         target_error=a.target_error, progress=not a.no_progress,
         tensorboard=not a.no_tensorboard, command=_train_command(a),
     )  # fmt: skip
+    from mapf_envs.compile_notice import prepare
+
+    prepare("bench", physics="numpy")  # compile before the progress bar starts
     r = train(cfg)
     print(f"trained {r.curve[-1][0]} steps in {r.wall_time:.0f} s"
           + (f" (cloning {r.bc_time:.0f} s)" if r.bc else ""))  # fmt: skip

@@ -336,7 +336,9 @@ def train(cfg: TrainConfig) -> TrainResult:
                     p.requires_grad_(True)
                 self.frozen = []
             if self.bar is not None:
-                self.bar.n = min(n, cfg.steps)
+                # SB3 trains whole rollouts, so it may run past cfg.steps: count what it trains
+                self.bar.total = max(self.bar.total, n)
+                self.bar.n = n
                 self.bar.refresh() if self.n_calls % 50 == 0 else None
             while self.stage < len(bounds) and n >= bounds[self.stage]:
                 self.stage += 1
