@@ -39,7 +39,7 @@ def _digest(action: str, start: str, cycles: int, options: tuple) -> str:
     obs, infos = venv.reset(seed=2)
     _update(h, "obs", obs)
     _update(h, "infos", infos)
-    for t in range(140 if action == "velocity" else 70):
+    for _ in range(140 if action == "velocity" else 70):
         a = venv.reference_actions()
         a[n:] += rng.normal(0.0, 0.3, a[n:].shape).astype(np.float32)  # noisy, clipped
         if action == "velocity":
@@ -51,7 +51,9 @@ def _digest(action: str, start: str, cycles: int, options: tuple) -> str:
     return h.hexdigest()[:16]
 
 
-@pytest.mark.parametrize("case", sorted(PINNED, key=repr), ids=lambda c: f"{c[0]}-{c[1]}-{len(c[3])}")
+@pytest.mark.parametrize(
+    "case", sorted(PINNED, key=repr), ids=lambda c: f"{c[0]}-{c[1]}-{len(c[3])}"
+)
 def test_vector_outputs_are_pinned_bit_for_bit(case):
     assert _digest(*case) == PINNED[case]
 
