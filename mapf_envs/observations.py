@@ -307,71 +307,91 @@ class Frame:
 
 
 @njit(cache=True, error_model="numpy")
+def observe_world_into(w, t, drones, tables, shapes, k, bounds, flags, goal_rule, row, out):
+    """World ``w`` of B at plan time ``t`` (s) into the outputs ``out`` = (flat (B, N, D)
+    float32, ref_pos, ref_vel (B, N, 3), error, error_true, sep (B, N) float64,
+    reached_now (B, N) bool), row ``w`` of each (compiled code calls this per world).
+    ``drones`` = (est_pos, est_vel (B, N, 3) m, m/s, quat (B, N, 4), true_pos (B, N, 3)
+    m); ``tables`` = (times, pos, vel, goal, arrival) of :class:`WorldTables`;
+    ``shapes`` = (radius, height) (N,) m; ``bounds`` = (low, high) (D,); ``flags`` =
+    (crashed, alive, reached) (B, N) bool; ``goal_rule`` = (tolerance m, window s);
+    ``row`` a (D,) float64 scratch array."""
+    est_pos, est_vel, quat, true_pos = drones
+    times, pos, vel, goal, arrival = tables
+    radius, height = shapes
+    low, high = bounds
+    crashed, alive, reached = flags
+    goal_tol, goal_window = goal_rule
+    flat, ref_pos, ref_vel, error, error_true, sep, reached_now = out
+    n = est_pos.shape[1]
+    d = low.shape[0]
+    tw = np.full(n, t)
+    rp, rv = _table_rows(times[w], pos[w], vel[w], tw)
+    rpy = _quat_to_rpy(quat[w])
+    nbr_p, nbr_v = _k_nearest(est_pos[w], est_vel[w], k)
+    sep[w] = _min_separation(true_pos[w], radius, height)
+    for i in range(n):
+        for c in range(3):
+            row[c] = est_pos[w, i, c]
+            row[3 + c] = est_vel[w, i, c]
+            row[6 + c] = rpy[i, c]
+            row[9 + c] = rp[i, c]
+            row[12 + c] = rv[i, c]
+            row[15 + c] = goal[w, i, c]
+            ref_pos[w, i, c] = rp[i, c]
+            ref_vel[w, i, c] = rv[i, c]
+        row[18] = max(arrival[w, i] - t, 0.0)
+        for r in range(k):
+            for c in range(3):
+                row[19 + 3 * r + c] = nbr_p[i, r, c]
+                row[19 + 3 * k + 3 * r + c] = nbr_v[i, r, c]
+        for j in range(d):
+            x = row[j]
+            if x < low[j]:
+                x = low[j]
+            if x > high[j]:
+                x = high[j]
+            flat[w, i, j] = x
+        e0 = est_pos[w, i, 0] - rp[i, 0]
+        e1 = est_pos[w, i, 1] - rp[i, 1]
+        e2 = est_pos[w, i, 2] - rp[i, 2]
+        error[w, i] = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        e0 = true_pos[w, i, 0] - rp[i, 0]
+        e1 = true_pos[w, i, 1] - rp[i, 1]
+        e2 = true_pos[w, i, 2] - rp[i, 2]
+        error_true[w, i] = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        g0 = est_pos[w, i, 0] - goal[w, i, 0]
+        g1 = est_pos[w, i, 1] - goal[w, i, 1]
+        g2 = est_pos[w, i, 2] - goal[w, i, 2]
+        at_goal = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2) < goal_tol
+        on_time = abs(t - arrival[w, i]) <= goal_window
+        reached_now[w, i] = (at_goal and on_time and not reached[w, i]
+                             and not crashed[w, i] and alive[w, i])  # fmt: skip
+
+
+@njit(cache=True)
+def new_observation_outputs(b, n, d):
+    """Fresh outputs of :func:`observe_world_into` for B worlds of N drones, D values."""
+    return (np.empty((b, n, d), dtype=np.float32), np.empty((b, n, 3)), np.empty((b, n, 3)),
+            np.empty((b, n)), np.empty((b, n)), np.empty((b, n)),
+            np.zeros((b, n), dtype=np.bool_))  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
 def _observe_kernel(est_pos, est_vel, quat, true_pos, t, tables, shapes, k, bounds, flags,
                     goal_rule):  # fmt: skip
     """One instant of B worlds in one call (see :func:`observe_worlds`): ``tables`` =
     (times, pos, vel, goal, arrival), ``shapes`` = (radius, height), ``bounds`` = (low,
     high), ``flags`` = (crashed, alive, reached), ``goal_rule`` = (tolerance, window).
     Returns (flat float32, ref_pos, ref_vel, error, error_true, sep, reached_now)."""
-    times, pos, vel, goal, arrival = tables
-    radius, height = shapes
-    low, high = bounds
-    crashed, alive, reached = flags
-    goal_tol, goal_window = goal_rule
     b, n = est_pos.shape[0], est_pos.shape[1]
-    d = low.shape[0]
-    flat = np.empty((b, n, d), dtype=np.float32)
-    ref_pos = np.empty((b, n, 3))
-    ref_vel = np.empty((b, n, 3))
-    error = np.empty((b, n))
-    error_true = np.empty((b, n))
-    sep = np.empty((b, n))
-    reached_now = np.zeros((b, n), dtype=np.bool_)
-    row = np.empty(d)
+    out = new_observation_outputs(b, n, bounds[0].shape[0])
+    row = np.empty(bounds[0].shape[0])
+    drones = (est_pos, est_vel, quat, true_pos)
     for w in range(b):
-        tw = np.full(n, t[w])
-        rp, rv = _table_rows(times[w], pos[w], vel[w], tw)
-        rpy = _quat_to_rpy(quat[w])
-        nbr_p, nbr_v = _k_nearest(est_pos[w], est_vel[w], k)
-        sep[w] = _min_separation(true_pos[w], radius, height)
-        for i in range(n):
-            for c in range(3):
-                row[c] = est_pos[w, i, c]
-                row[3 + c] = est_vel[w, i, c]
-                row[6 + c] = rpy[i, c]
-                row[9 + c] = rp[i, c]
-                row[12 + c] = rv[i, c]
-                row[15 + c] = goal[w, i, c]
-                ref_pos[w, i, c] = rp[i, c]
-                ref_vel[w, i, c] = rv[i, c]
-            row[18] = max(arrival[w, i] - t[w], 0.0)
-            for r in range(k):
-                for c in range(3):
-                    row[19 + 3 * r + c] = nbr_p[i, r, c]
-                    row[19 + 3 * k + 3 * r + c] = nbr_v[i, r, c]
-            for j in range(d):
-                x = row[j]
-                if x < low[j]:
-                    x = low[j]
-                if x > high[j]:
-                    x = high[j]
-                flat[w, i, j] = x
-            e0 = est_pos[w, i, 0] - rp[i, 0]
-            e1 = est_pos[w, i, 1] - rp[i, 1]
-            e2 = est_pos[w, i, 2] - rp[i, 2]
-            error[w, i] = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-            e0 = true_pos[w, i, 0] - rp[i, 0]
-            e1 = true_pos[w, i, 1] - rp[i, 1]
-            e2 = true_pos[w, i, 2] - rp[i, 2]
-            error_true[w, i] = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-            g0 = est_pos[w, i, 0] - goal[w, i, 0]
-            g1 = est_pos[w, i, 1] - goal[w, i, 1]
-            g2 = est_pos[w, i, 2] - goal[w, i, 2]
-            at_goal = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2) < goal_tol
-            on_time = abs(t[w] - arrival[w, i]) <= goal_window
-            reached_now[w, i] = (at_goal and on_time and not reached[w, i]
-                                 and not crashed[w, i] and alive[w, i])  # fmt: skip
-    return flat, ref_pos, ref_vel, error, error_true, sep, reached_now
+        observe_world_into(w, t[w], drones, tables, shapes, k, bounds, flags, goal_rule, row,
+                           out)  # fmt: skip
+    return out
 
 
 def observe_worlds(

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planners.jitcache import njit
+
 
 @dataclass(frozen=True)
 class RewardWeights:
@@ -53,3 +55,20 @@ def step_rewards(
         - w.crash * crashed_now
         + w.goal * reached_now
     )
+
+
+@njit(cache=True)
+def step_reward(tracking_error, violating, crashed_now, reached_now, dt, weights):
+    """One agent's :func:`step_rewards` in compiled code (the same operations in the same
+    order, so the same bits): ``weights`` (4,) = (tracking, violation, crash, goal)."""
+    return (
+        -weights[0] * tracking_error * dt
+        - weights[1] * (1.0 if violating else 0.0) * dt
+        - weights[2] * (1.0 if crashed_now else 0.0)
+        + weights[3] * (1.0 if reached_now else 0.0)
+    )
+
+
+def weight_array(w: RewardWeights) -> np.ndarray:
+    """(4,) float64 (tracking, violation, crash, goal) of ``w`` for :func:`step_reward`."""
+    return np.array([w.tracking, w.violation, w.crash, w.goal], dtype=np.float64)

@@ -54,6 +54,7 @@ Infos (arrays of ``num_envs``, every step): ``live`` (the slot's agent flew this
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -63,13 +64,16 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
+from numba import types
+from numba.experimental import structref
 
 from mapf_envs import actions as act
 from mapf_envs import observations as ob
 from mapf_envs.backend import SimBackend, take_off
 from mapf_envs.env import START_MODES, CrazyflieMapfEnv
-from mapf_envs.rewards import step_rewards
+from mapf_envs.rewards import step_reward, weight_array
 from mapf_envs.scenarios import DEFAULT_SCENARIO, Scenario, get_scenario, plan_scenario
+from planners.jitcache import njit
 from planners.plan import Plan
 
 ScenarioSpec = str | Scenario | Callable[[np.random.Generator], "str | Scenario"]
@@ -124,6 +128,202 @@ class EpisodePool:
         """Stop the threads (pending preparations are dropped)."""
         self.cancel()
         self._executor.shutdown(wait=True, cancel_futures=True)
+
+
+# ---------------------------------------------------------------------- the compiled step
+BATCH_FIELDS = (
+    "times", "pos", "vel", "goal", "arrival", "radius", "height", "low", "high", "t0",
+    "episode_time", "cycles", "alive", "reached", "weights", "k", "max_cycles",
+    "end_on_crash", "goal_tolerance", "goal_window", "dt",
+)  # fmt: skip
+"""Fields of :class:`BatchState`: the worlds' plan tables (:class:`~mapf_envs.observations.
+WorldTables`: ``times`` (B, N, K) s, ``pos`` / ``vel`` (B, N, K, 3), ``goal`` (B, N, 3) m,
+``arrival`` (B, N) s); the protection cylinders ``radius``, ``height`` (N,) m; observation
+bounds ``low``, ``high`` (D,) float64; per world the plan start ``t0`` (s of fleet time),
+the truncation time ``episode_time`` (s of plan time) and the steps ``cycles`` of the
+episode; per slot ``alive`` and ``reached`` (B, N) bool; the reward ``weights`` (4,)
+(:func:`mapf_envs.rewards.weight_array`); ``k`` nearest neighbours, ``max_cycles`` (-1:
+none), ``end_on_crash``, ``goal_tolerance`` m, ``goal_window`` s and the env step ``dt``
+s. The arrays are the env's own: the kernels and the env update them in place."""
+
+
+@structref.register
+class BatchStateType(types.StructRef):
+    """Numba type of :class:`BatchState`."""
+
+    def preprocess_fields(self, fields):
+        """Numba structref hook: drop literal types from the fields."""
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class BatchState(structref.StructRefProxy):
+    """The vector env's bookkeeping for its compiled step, by reference (fields:
+    :data:`BATCH_FIELDS`, in order): one argument for numba's dispatcher, not twenty."""
+
+
+structref.define_proxy(BatchState, BatchStateType, list(BATCH_FIELDS))
+
+
+@njit(cache=True)
+def _prepare_actions(a, live, low, high, clip, normalize, act_low, act_high):
+    """The live slots' actions (``a`` (S, d) float, ``live`` (S,) bool) checked and
+    clipped into the Box (low, high) as :func:`mapf_envs.actions.check_actions` does, then
+    mapped to SI by :func:`~mapf_envs.actions.denormalize` if ``normalize`` (the same
+    operations in the same order). Returns (ok, ids (L,) slots, u (L, d) float64); ``ok``
+    is False when a value is not finite or, unless ``clip``, outside the Box beyond its
+    tolerance (the caller raises the error)."""
+    s, d = a.shape
+    count = 0
+    for j in range(s):
+        if live[j]:
+            count += 1
+    ids = np.empty(count, dtype=np.int64)
+    u = np.empty((count, d))
+    r = 0
+    for j in range(s):
+        if not live[j]:
+            continue
+        ids[r] = j
+        for c in range(d):
+            x = float(a[j, c])
+            if not math.isfinite(x):
+                return False, ids, u
+            if not clip:
+                tol = 1e-6 * max(1.0, abs(high[c] - low[c]))
+                if x < low[c] - tol or x > high[c] + tol:
+                    return False, ids, u
+            if x < low[c]:
+                x = low[c]
+            if x > high[c]:
+                x = high[c]
+            if normalize:
+                x = act_low[c] + (x + 1.0) * 0.5 * (act_high[c] - act_low[c])
+                if x < act_low[c]:
+                    x = act_low[c]
+                if x > act_high[c]:
+                    x = act_high[c]
+            u[r, c] = x
+        r += 1
+    return True, ids, u
+
+
+@njit(cache=True)
+def _crash_flags(crashed, b, n):
+    """(B, N) bool copy of the fleet's (B N,) crash flags (any layout)."""
+    out = np.empty((b, n), dtype=np.bool_)
+    for w in range(b):
+        for i in range(n):
+            out[w, i] = crashed[w * n + i]
+    return out
+
+
+@njit(cache=True)
+def _observe_one(w, t, drones, crashed, st, row, out):
+    """World ``w`` at plan time ``t`` s into ``out`` (:func:`~mapf_envs.observations.
+    observe_world_into` with the batch's tables, shapes, bounds and goal rule)."""
+    ob.observe_world_into(
+        w, t, drones, (st.times, st.pos, st.vel, st.goal, st.arrival), (st.radius, st.height),
+        st.k, (st.low, st.high), (crashed, st.alive, st.reached),
+        (st.goal_tolerance, st.goal_window), row, out,
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def observe_batch(worlds, drones, crashed, now, st):
+    """The first observation of the worlds ``worlds`` (M,) (indices) at fleet time ``now``
+    s, their on-time goals marked in ``st.reached``. ``drones`` = (est_pos, est_vel, quat,
+    true_pos) (B, N, ...) of the whole batch, ``crashed`` (B N,) bool. Returns per slot of
+    those worlds (M N, in their order): flat observations (M N, D) float32, error,
+    error_true (m), sep, crashed, reached, plan time (s)."""
+    b, n = drones[0].shape[0], drones[0].shape[1]
+    d = st.low.shape[0]
+    m = worlds.shape[0]
+    out = ob.new_observation_outputs(b, n, d)
+    flags = _crash_flags(crashed, b, n)
+    row = np.empty(d)
+    obs = np.empty((m * n, d), dtype=np.float32)
+    per_slot = np.empty((4, m * n))
+    crash_out = np.empty(m * n, dtype=np.bool_)
+    reached_out = np.empty(m * n, dtype=np.bool_)
+    for j in range(m):
+        w = worlds[j]
+        t = now - st.t0[w]
+        _observe_one(w, t, drones, flags, st, row, out)
+        for i in range(n):
+            s = j * n + i
+            if out[6][w, i]:
+                st.reached[w, i] = True
+            obs[s] = out[0][w, i]
+            per_slot[0, s] = out[3][w, i]
+            per_slot[1, s] = out[4][w, i]
+            per_slot[2, s] = out[5][w, i]
+            per_slot[3, s] = t
+            crash_out[s] = flags[w, i]
+            reached_out[s] = st.reached[w, i]
+    return (obs, per_slot[0].copy(), per_slot[1].copy(), per_slot[2].copy(), crash_out,
+            reached_out, per_slot[3].copy())  # fmt: skip
+
+
+@njit(cache=True)
+def step_batch(drones, crashed, now, st):
+    """Everything of one vector step after the fleet has stepped, all B worlds in one call
+    (the ParallelEnv's rules, module docstring): counts the step, observes, rewards,
+    terminates and truncates, updates ``st.alive`` and ``st.reached``. Arguments as
+    :func:`observe_batch`'s. Returns per slot (B N,): observations (B N, D) float32 (dead
+    slots zero), rewards, terminated, truncated, live (flew this step), error, error_true
+    (m), sep, crashed, reached, plan time (s); and per world ``ended`` (B,) bool."""
+    b, n = drones[0].shape[0], drones[0].shape[1]
+    d = st.low.shape[0]
+    out = ob.new_observation_outputs(b, n, d)
+    flat, error, sep, reached_now = out[0], out[3], out[5], out[6]
+    flags = _crash_flags(crashed, b, n)
+    row = np.empty(d)
+    obs = np.empty((b * n, d), dtype=np.float32)
+    rew = np.empty(b * n)
+    term = np.empty(b * n, dtype=np.bool_)
+    trunc = np.empty(b * n, dtype=np.bool_)
+    live = np.empty(b * n, dtype=np.bool_)
+    reached_out = np.empty(b * n, dtype=np.bool_)
+    plan_time = np.empty(b * n)
+    ended = np.zeros(b, dtype=np.bool_)
+    for w in range(b):
+        st.cycles[w] += 1
+        t = now - st.t0[w]
+        _observe_one(w, t, drones, flags, st, row, out)
+        trunc_w = t >= st.episode_time[w] - 1e-9
+        if st.max_cycles >= 0 and st.cycles[w] >= st.max_cycles:
+            trunc_w = True
+        any_alive = False
+        any_crash = False
+        for i in range(n):
+            s = w * n + i
+            alive = st.alive[w, i]
+            live[s] = alive
+            if reached_now[w, i]:
+                st.reached[w, i] = True
+            crashed_now = flags[w, i] and alive
+            term[s] = crashed_now
+            if alive:
+                rew[s] = step_reward(error[w, i], sep[w, i] < 1.0, crashed_now, reached_now[w, i],
+                                     st.dt, st.weights)  # fmt: skip
+                obs[s] = flat[w, i]
+            else:
+                rew[s] = 0.0
+                obs[s] = 0.0
+            if crashed_now:
+                st.alive[w, i] = False
+                any_crash = True
+            any_alive = any_alive or st.alive[w, i]
+            reached_out[s] = st.reached[w, i]
+            plan_time[s] = t
+        ended[w] = trunc_w or not any_alive or (st.end_on_crash and any_crash)
+        for i in range(n):
+            s = w * n + i
+            # the ParallelEnv truncates every agent that flew the step; a world ended
+            # otherwise (end_on_crash, or nobody left) truncates the slots still flying
+            trunc[s] = live[s] and (trunc_w or (ended[w] and not term[s]))
+    return (obs, rew, term, trunc, live, error.reshape(b * n), out[4].reshape(b * n),
+            sep.reshape(b * n), flags.reshape(b * n), reached_out, plan_time, ended)  # fmt: skip
 
 
 class CrazyflieMapfVectorEnv(VectorEnv):
@@ -207,8 +407,27 @@ class CrazyflieMapfVectorEnv(VectorEnv):
         self._agent_of_slot = np.tile(np.arange(n), b)
         self._act_low = proto._act_low
         self._act_high = proto._act_high
+        d = len(self._act_low)
+        self._box = ((-np.ones(d), np.ones(d)) if proto.normalize_actions
+                     else (self._act_low, self._act_high))  # fmt: skip
+        self._batch = self._new_batch()
         self.closed = False
         self.episodes = 0
+
+    def _new_batch(self) -> BatchState:
+        """The :class:`BatchState` over this env's arrays (again whenever one is replaced)."""
+        p, tb = self._proto, self._tables
+        return BatchState(
+            tb.times, tb.pos, tb.vel, tb.goal, tb.arrival,
+            np.ascontiguousarray(p._radius, dtype=float),
+            np.ascontiguousarray(p._height, dtype=float),
+            np.ascontiguousarray(p._obs_low, dtype=float),
+            np.ascontiguousarray(p._obs_high, dtype=float),
+            self._t0, self._episode_time, self._cycles, self._alive, self._reached,
+            weight_array(p.reward_weights), int(p.k_nearest),
+            -1 if p.max_cycles is None else int(p.max_cycles), bool(self.end_on_crash),
+            float(p.goal_tolerance), float(p.goal_window), float(self.dt),
+        )  # fmt: skip
 
     # ------------------------------------------------------------------ episodes
     def _draw(self, w: int, start: str) -> tuple:
@@ -260,6 +479,7 @@ class CrazyflieMapfVectorEnv(VectorEnv):
                 k = max(len(wp) for wp in ep.plan.waypoints)
                 if k > self._tables.times.shape[2]:
                     self._tables = ob.WorldTables.from_plans(self._plans)
+                    self._batch = self._new_batch()
                 else:
                     self._tables.set_world(w, ep.plan)
                 self._episode_time[w] = ep.plan.makespan + self._proto.time_margin
@@ -300,9 +520,8 @@ class CrazyflieMapfVectorEnv(VectorEnv):
         self._begin(list(range(b)), episodes)
         for w in range(b):
             self._pool.request(w, *self._draw(w, start))
-        frame = self._observe(np.arange(b))
-        obs = frame.flat.reshape(self.num_envs, -1)
-        return obs, self._infos(frame, np.ones(self.num_envs, dtype=bool))
+        obs, infos = self._observe(np.arange(b))
+        return obs, infos
 
     def _new_fleet(self, seeds: list[int]):
         from mapf_envs.sim import Fleet
@@ -328,50 +547,38 @@ class CrazyflieMapfVectorEnv(VectorEnv):
         if a.shape != (self.num_envs, d):
             raise ValueError(f"step(): actions must have shape ({self.num_envs}, {d}), got "
                              f"{a.shape}")  # fmt: skip
-        b, n = self.num_worlds, self.n
-        live = self._alive.reshape(-1).copy()
-        ids = np.flatnonzero(live)
+        if a.dtype.kind != "f":
+            a = a.astype(float)
         p = self._proto
-        low, high = (-np.ones(d), np.ones(d)) if p.normalize_actions else (
-            self._act_low, self._act_high)  # fmt: skip
-        names = _SlotNames(ids)
-        u = act.check_actions(a[ids].astype(float), low, high, names, self.action_type,
-                              p.clip_actions)  # fmt: skip
-        if p.normalize_actions:
-            u = act.denormalize(u, self._act_low, self._act_high)
+        low, high = self._box
+        live = self._alive.reshape(-1)
+        ok, ids, u = _prepare_actions(a, live, low, high, p.clip_actions, p.normalize_actions,
+                                      self._act_low, self._act_high)  # fmt: skip
+        if not ok:  # the ParallelEnv's checks name the slot and the field
+            ids = np.flatnonzero(live)
+            act.check_actions(a[ids].astype(float), low, high, _SlotNames(ids),
+                              self.action_type, p.clip_actions)  # fmt: skip
+            raise AssertionError("step(): actions refused but check_actions found no fault")
         self._send(u, ids)
         self.fleet.step(self.dt)
-        self._cycles += 1
-        frame = self._observe(np.arange(b))
-        alive = self._alive
-        crashed_now = frame.crashed & alive
-        rew = step_rewards(frame.error, frame.violation, crashed_now, frame.reached_now,
-                           self.dt, p.reward_weights)  # fmt: skip
-        rew = np.where(alive, rew, 0.0)
-        t = self.fleet.time - self._t0
-        trunc_world = t >= self._episode_time - 1e-9
-        if p.max_cycles is not None:
-            trunc_world |= self._cycles >= p.max_cycles
-        self._alive = alive & ~crashed_now
-        ended = trunc_world | ~self._alive.any(axis=1)
-        if self.end_on_crash:
-            ended |= crashed_now.any(axis=1)
-        terminated = crashed_now
-        # the ParallelEnv truncates every agent that flew the step; a world ended otherwise
-        # (end_on_crash, or nobody left) truncates the slots still flying
-        truncated = alive & (trunc_world[:, None] | (ended[:, None] & ~crashed_now))
-        obs = np.where(alive[:, :, None], frame.flat, np.float32(0.0)).reshape(self.num_envs, -1)
-        infos = self._infos(frame, live)
-        done_worlds = np.flatnonzero(ended)
-        if len(done_worlds):
+        (obs, rew, term, trunc, live, err, err_true, sep, crashed, reached, plan_time,
+         ended) = step_batch(self._drones(), self.fleet.physics.contacts.crashed,
+                             self.fleet.time, self._batch)  # fmt: skip
+        infos = {
+            "live": live, "world": self._world_of_slot.copy(),
+            "agent": self._agent_of_slot.copy(), "tracking_error": err,
+            "tracking_error_true": err_true, "min_separation": sep, "violation": sep < 1.0,
+            "crashed": crashed, "reached_goal": reached, "plan_time": plan_time,
+        }  # fmt: skip
+        if ended.any():
+            n = self.n
             infos["final_obs"] = obs.copy()
             infos["_final_obs"] = np.repeat(ended, n)
             infos["final_plan_time"] = infos["plan_time"].copy()
             infos["final_info"] = {k: v.copy() for k, v in infos.items() if k[0] != "_"
                                    and not k.startswith("final")}  # fmt: skip
-            self._reset_worlds(done_worlds.tolist(), obs, infos)
-        return (obs, rew.reshape(-1).astype(np.float64), terminated.reshape(-1),
-                truncated.reshape(-1), infos)  # fmt: skip
+            self._reset_worlds(np.flatnonzero(ended).tolist(), obs, infos)
+        return obs, rew, term, trunc, infos
 
     def _reset_worlds(self, worlds: list[int], obs: np.ndarray, infos: dict) -> None:
         episodes = [self._pool.take(w) for w in worlds]
@@ -380,10 +587,9 @@ class CrazyflieMapfVectorEnv(VectorEnv):
         for w in worlds:
             self._pool.request(w, *self._draw(w, self._start))
         idx = np.asarray(worlds)
-        frame = self._observe(idx)
+        fresh_obs, fresh = self._observe(idx)
         rows = (idx[:, None] * self.n + np.arange(self.n)).reshape(-1)
-        obs[rows] = frame.flat.reshape(len(rows), -1)
-        fresh = self._infos(frame, np.ones(len(rows), dtype=bool), idx)
+        obs[rows] = fresh_obs
         for key, v in fresh.items():
             infos[key][rows] = v
 
@@ -403,45 +609,29 @@ class CrazyflieMapfVectorEnv(VectorEnv):
             self.fleet.send(cmds)
 
     # ------------------------------------------------------------------ observing
-    def _observe(self, worlds: np.ndarray) -> ob.Frame:
-        """The frame of ``worlds`` (indices); updates their goal flags."""
+    def _drones(self) -> tuple:
+        """(est_pos, est_vel, quat, true_pos) of every drone as (B, N, ...) arrays."""
         b, n = self.num_worlds, self.n
         est = self.fleet.estimate()
         truth = self.fleet.truth()
-        # the crash flags without status(): that one names every drone's crash reason
-        crashed = self.fleet.physics.contacts.crashed.reshape(b, n)[worlds]
-        shape = (b, n)
-        t = self.fleet.time - self._t0[worlds]
-        tb = self._tables
-        tables = ob.WorldTables(tb.times[worlds], tb.pos[worlds], tb.vel[worlds],
-                                tb.goal[worlds], tb.arrival[worlds])  # fmt: skip
-        p = self._proto
-        f = ob.observe_worlds(
-            est.pos.reshape(*shape, 3)[worlds], est.vel.reshape(*shape, 3)[worlds],
-            est.quat.reshape(*shape, 4)[worlds], truth.pos.reshape(*shape, 3)[worlds],
-            crashed, t, tables, p._radius, p._height, p.k_nearest, p._obs_low, p._obs_high,
-            self._alive[worlds], self._reached[worlds], p.goal_tolerance, p.goal_window,
-        )  # fmt: skip
-        self._reached[worlds] |= f.reached_now
-        self._last_t = t
-        return f
+        return (est.pos.reshape(b, n, 3), est.vel.reshape(b, n, 3),
+                est.quat.reshape(b, n, 4), truth.pos.reshape(b, n, 3))  # fmt: skip
 
-    def _infos(self, f: ob.Frame, live: np.ndarray, worlds: np.ndarray | None = None) -> dict:
-        worlds = np.arange(self.num_worlds) if worlds is None else worlds
+    def _observe(self, worlds: np.ndarray) -> tuple[np.ndarray, dict]:
+        """The first observations (len(worlds) N, D) and infos of new episodes in
+        ``worlds`` (indices), their on-time goals marked."""
+        obs, err, err_true, sep, crashed, reached, plan_time = observe_batch(
+            np.ascontiguousarray(worlds, dtype=np.int64), self._drones(),
+            self.fleet.physics.contacts.crashed, self.fleet.time, self._batch,
+        )  # fmt: skip
         n = self.n
-        t = self.fleet.time - self._t0[worlds]
-        return {
-            "live": live.copy(),
-            "world": np.repeat(worlds, n),
-            "agent": np.tile(np.arange(n), len(worlds)),
-            "tracking_error": f.error.reshape(-1),
-            "tracking_error_true": f.error_true.reshape(-1),
-            "min_separation": f.sep.reshape(-1),
-            "violation": f.violation.reshape(-1),
-            "crashed": f.crashed.reshape(-1).copy(),
-            "reached_goal": self._reached[worlds].reshape(-1).copy(),
-            "plan_time": np.repeat(t, n),
-        }
+        infos = {
+            "live": np.ones(len(obs), dtype=bool), "world": np.repeat(worlds, n),
+            "agent": np.tile(np.arange(n), len(worlds)), "tracking_error": err,
+            "tracking_error_true": err_true, "min_separation": sep, "violation": sep < 1.0,
+            "crashed": crashed, "reached_goal": reached, "plan_time": plan_time,
+        }  # fmt: skip
+        return obs, infos
 
     # ------------------------------------------------------------------ helpers
     @property
