@@ -103,14 +103,19 @@ def quat_to_rpy(q: np.ndarray) -> np.ndarray:
 
 @njit(cache=True)
 def _quat_to_rpy(q):
-    n = q.shape[0]
-    out = np.empty((n, 3))
-    for i in range(n):
+    out = np.empty((q.shape[0], 3))
+    _quat_to_rpy_into(q, out)
+    return out
+
+
+@njit(cache=True)
+def _quat_to_rpy_into(q, out):
+    """:func:`quat_to_rpy` of (N, 4) ``q`` written into ``out`` (N, 3)."""
+    for i in range(q.shape[0]):
         x, y, z, w = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
         out[i, 0] = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
         out[i, 1] = math.asin(min(1.0, max(-1.0, 2 * (w * y - z * x))))
         out[i, 2] = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return out
 
 
 def k_nearest(pos: np.ndarray, vel: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -125,11 +130,19 @@ def _k_nearest(pos, vel, k):
     n = pos.shape[0]
     rel_p = np.zeros((n, k, 3))
     rel_v = np.zeros((n, k, 3))
+    m = max(min(k, n - 1), 0)
+    _k_nearest_into(pos, vel, k, rel_p, rel_v, np.empty(m), np.empty(m, dtype=np.int64))
+    return rel_p, rel_v
+
+
+@njit(cache=True)
+def _k_nearest_into(pos, vel, k, rel_p, rel_v, best_d, best_j):
+    """:func:`k_nearest` written into zeroed ``rel_p``, ``rel_v`` (N, k, 3), with scratch
+    ``best_d`` / ``best_j`` of at least min(k, N - 1) entries."""
+    n = pos.shape[0]
     m = min(k, n - 1)
     if m <= 0:
-        return rel_p, rel_v
-    best_d = np.empty(m)
-    best_j = np.empty(m, dtype=np.int64)
+        return
     for i in range(n):
         cnt = 0
         for j in range(n):
@@ -158,7 +171,6 @@ def _k_nearest(pos, vel, k):
             for c in range(3):
                 rel_p[i, r, c] = pos[j, c] - pos[i, c]
                 rel_v[i, r, c] = vel[j, c] - vel[i, c]
-    return rel_p, rel_v
 
 
 def split_observation(flat: np.ndarray, k: int) -> dict[str, np.ndarray]:
@@ -172,25 +184,30 @@ def split_observation(flat: np.ndarray, k: int) -> dict[str, np.ndarray]:
 @njit(cache=True)
 def _table_rows(times, pos, vel, t_rows):
     """Row i of the table sampled at its own time ``t_rows[i]`` (s)."""
-    n, k = times.shape
+    n = times.shape[0]
     out_p = np.empty((n, 3))
     out_v = np.empty((n, 3))
     for i in range(n):
-        t = t_rows[i]
-        idx = -1
-        for j in range(k):
-            if times[i, j] <= t:
-                idx = j
-        if idx < 0:
-            for c in range(3):
-                out_p[i, c] = pos[i, 0, c]
-                out_v[i, c] = 0.0
-            continue
-        dt = max(t - times[i, idx], 0.0)
-        for c in range(3):
-            out_v[i, c] = vel[i, idx, c]
-            out_p[i, c] = pos[i, idx, c] + vel[i, idx, c] * dt
+        _table_row_into(times, pos, vel, i, t_rows[i], out_p, out_v)
     return out_p, out_v
+
+
+@njit(cache=True, inline="always")
+def _table_row_into(times, pos, vel, i, t, out_p, out_v):
+    """Row ``i`` of the table at time ``t`` (s) into ``out_p[i]`` (m), ``out_v[i]`` (m/s)."""
+    idx = -1
+    for j in range(times.shape[1]):
+        if times[i, j] <= t:
+            idx = j
+    if idx < 0:
+        for c in range(3):
+            out_p[i, c] = pos[i, 0, c]
+            out_v[i, c] = 0.0
+        return
+    dt = max(t - times[i, idx], 0.0)
+    for c in range(3):
+        out_v[i, c] = vel[i, idx, c]
+        out_p[i, c] = pos[i, idx, c] + vel[i, idx, c] * dt
 
 
 @dataclass(frozen=True)
@@ -307,15 +324,15 @@ class Frame:
 
 
 @njit(cache=True, error_model="numpy")
-def observe_world_into(w, t, drones, tables, shapes, k, bounds, flags, goal_rule, row, out):
-    """World ``w`` of B at plan time ``t`` (s) into the outputs ``out`` = (flat (B, N, D)
-    float32, ref_pos, ref_vel (B, N, 3), error, error_true, sep (B, N) float64,
-    reached_now (B, N) bool), row ``w`` of each (compiled code calls this per world).
+def observe_worlds_into(worlds, plan_t, drones, tables, shapes, k, bounds, flags, goal_rule,
+                        out):  # fmt: skip
+    """Worlds ``worlds`` (M,) (indices into B) at their plan times ``plan_t`` (B,) s into the
+    outputs ``out`` = (flat (B, N, D) float32, ref_pos, ref_vel (B, N, 3), error,
+    error_true, sep (B, N) float64, reached_now (B, N) bool), rows of those worlds.
     ``drones`` = (est_pos, est_vel (B, N, 3) m, m/s, quat (B, N, 4), true_pos (B, N, 3)
     m); ``tables`` = (times, pos, vel, goal, arrival) of :class:`WorldTables`;
     ``shapes`` = (radius, height) (N,) m; ``bounds`` = (low, high) (D,); ``flags`` =
-    (crashed, alive, reached) (B, N) bool; ``goal_rule`` = (tolerance m, window s);
-    ``row`` a (D,) float64 scratch array."""
+    (crashed, alive, reached) (B, N) bool; ``goal_rule`` = (tolerance m, window s)."""
     est_pos, est_vel, quat, true_pos = drones
     times, pos, vel, goal, arrival = tables
     radius, height = shapes
@@ -325,53 +342,72 @@ def observe_world_into(w, t, drones, tables, shapes, k, bounds, flags, goal_rule
     flat, ref_pos, ref_vel, error, error_true, sep, reached_now = out
     n = est_pos.shape[1]
     d = low.shape[0]
-    tw = np.full(n, t)
-    rp, rv = _table_rows(times[w], pos[w], vel[w], tw)
-    rpy = _quat_to_rpy(quat[w])
-    nbr_p, nbr_v = _k_nearest(est_pos[w], est_vel[w], k)
-    sep[w] = _min_separation(true_pos[w], radius, height)
-    for i in range(n):
-        for c in range(3):
-            row[c] = est_pos[w, i, c]
-            row[3 + c] = est_vel[w, i, c]
-            row[6 + c] = rpy[i, c]
-            row[9 + c] = rp[i, c]
-            row[12 + c] = rv[i, c]
-            row[15 + c] = goal[w, i, c]
-            ref_pos[w, i, c] = rp[i, c]
-            ref_vel[w, i, c] = rv[i, c]
-        row[18] = max(arrival[w, i] - t, 0.0)
-        for r in range(k):
+    row, rp, rv, rpy, nbr_p, nbr_v, best_d, best_j = new_scratch(n, d, k)
+    for w in worlds:
+        t = plan_t[w]
+        tw, pw, vw = times[w], pos[w], vel[w]
+        for i in range(n):
+            _table_row_into(tw, pw, vw, i, t, rp, rv)
+        _quat_to_rpy_into(quat[w], rpy)
+        for i in range(n):
+            for r in range(k):
+                for c in range(3):
+                    nbr_p[i, r, c] = 0.0
+                    nbr_v[i, r, c] = 0.0
+        _k_nearest_into(est_pos[w], est_vel[w], k, nbr_p, nbr_v, best_d, best_j)
+        sep[w] = _min_separation(true_pos[w], radius, height)
+        for i in range(n):
             for c in range(3):
-                row[19 + 3 * r + c] = nbr_p[i, r, c]
-                row[19 + 3 * k + 3 * r + c] = nbr_v[i, r, c]
-        for j in range(d):
-            x = row[j]
-            if x < low[j]:
-                x = low[j]
-            if x > high[j]:
-                x = high[j]
-            flat[w, i, j] = x
-        e0 = est_pos[w, i, 0] - rp[i, 0]
-        e1 = est_pos[w, i, 1] - rp[i, 1]
-        e2 = est_pos[w, i, 2] - rp[i, 2]
-        error[w, i] = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-        e0 = true_pos[w, i, 0] - rp[i, 0]
-        e1 = true_pos[w, i, 1] - rp[i, 1]
-        e2 = true_pos[w, i, 2] - rp[i, 2]
-        error_true[w, i] = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-        g0 = est_pos[w, i, 0] - goal[w, i, 0]
-        g1 = est_pos[w, i, 1] - goal[w, i, 1]
-        g2 = est_pos[w, i, 2] - goal[w, i, 2]
-        at_goal = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2) < goal_tol
-        on_time = abs(t - arrival[w, i]) <= goal_window
-        reached_now[w, i] = (at_goal and on_time and not reached[w, i]
-                             and not crashed[w, i] and alive[w, i])  # fmt: skip
+                row[c] = est_pos[w, i, c]
+                row[3 + c] = est_vel[w, i, c]
+                row[6 + c] = rpy[i, c]
+                row[9 + c] = rp[i, c]
+                row[12 + c] = rv[i, c]
+                row[15 + c] = goal[w, i, c]
+                ref_pos[w, i, c] = rp[i, c]
+                ref_vel[w, i, c] = rv[i, c]
+            row[18] = max(arrival[w, i] - t, 0.0)
+            for r in range(k):
+                for c in range(3):
+                    row[19 + 3 * r + c] = nbr_p[i, r, c]
+                    row[19 + 3 * k + 3 * r + c] = nbr_v[i, r, c]
+            for j in range(d):
+                x = row[j]
+                if x < low[j]:
+                    x = low[j]
+                if x > high[j]:
+                    x = high[j]
+                flat[w, i, j] = x
+            e0 = est_pos[w, i, 0] - rp[i, 0]
+            e1 = est_pos[w, i, 1] - rp[i, 1]
+            e2 = est_pos[w, i, 2] - rp[i, 2]
+            error[w, i] = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            e0 = true_pos[w, i, 0] - rp[i, 0]
+            e1 = true_pos[w, i, 1] - rp[i, 1]
+            e2 = true_pos[w, i, 2] - rp[i, 2]
+            error_true[w, i] = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            g0 = est_pos[w, i, 0] - goal[w, i, 0]
+            g1 = est_pos[w, i, 1] - goal[w, i, 1]
+            g2 = est_pos[w, i, 2] - goal[w, i, 2]
+            at_goal = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2) < goal_tol
+            on_time = abs(t - arrival[w, i]) <= goal_window
+            reached_now[w, i] = (at_goal and on_time and not reached[w, i]
+                                 and not crashed[w, i] and alive[w, i])  # fmt: skip
+
+
+@njit(cache=True)
+def new_scratch(n, d, k):
+    """Scratch arrays of :func:`observe_worlds_into` for worlds of N drones, D values and
+    k neighbours (reused from world to world)."""
+    m = max(min(k, n - 1), 0)
+    return (np.empty(d), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)),
+            np.zeros((n, k, 3)), np.zeros((n, k, 3)), np.empty(m),
+            np.empty(m, dtype=np.int64))  # fmt: skip
 
 
 @njit(cache=True)
 def new_observation_outputs(b, n, d):
-    """Fresh outputs of :func:`observe_world_into` for B worlds of N drones, D values."""
+    """Fresh outputs of :func:`observe_worlds_into` for B worlds of N drones, D values."""
     return (np.empty((b, n, d), dtype=np.float32), np.empty((b, n, 3)), np.empty((b, n, 3)),
             np.empty((b, n)), np.empty((b, n)), np.empty((b, n)),
             np.zeros((b, n), dtype=np.bool_))  # fmt: skip
@@ -385,12 +421,10 @@ def _observe_kernel(est_pos, est_vel, quat, true_pos, t, tables, shapes, k, boun
     high), ``flags`` = (crashed, alive, reached), ``goal_rule`` = (tolerance, window).
     Returns (flat float32, ref_pos, ref_vel, error, error_true, sep, reached_now)."""
     b, n = est_pos.shape[0], est_pos.shape[1]
-    out = new_observation_outputs(b, n, bounds[0].shape[0])
-    row = np.empty(bounds[0].shape[0])
-    drones = (est_pos, est_vel, quat, true_pos)
-    for w in range(b):
-        observe_world_into(w, t[w], drones, tables, shapes, k, bounds, flags, goal_rule, row,
-                           out)  # fmt: skip
+    d = bounds[0].shape[0]
+    out = new_observation_outputs(b, n, d)
+    observe_worlds_into(np.arange(b), t, (est_pos, est_vel, quat, true_pos), tables, shapes,
+                        k, bounds, flags, goal_rule, out)  # fmt: skip
     return out
 
 

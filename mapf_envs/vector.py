@@ -218,13 +218,14 @@ def _crash_flags(crashed, b, n):
 
 
 @njit(cache=True)
-def _observe_one(w, t, drones, crashed, st, row, out):
-    """World ``w`` at plan time ``t`` s into ``out`` (:func:`~mapf_envs.observations.
-    observe_world_into` with the batch's tables, shapes, bounds and goal rule)."""
-    ob.observe_world_into(
-        w, t, drones, (st.times, st.pos, st.vel, st.goal, st.arrival), (st.radius, st.height),
-        st.k, (st.low, st.high), (crashed, st.alive, st.reached),
-        (st.goal_tolerance, st.goal_window), row, out,
+def _observe(worlds, t, drones, crashed, st, out):
+    """The worlds ``worlds`` at plan times ``t`` (B,) s into ``out``
+    (:func:`~mapf_envs.observations.observe_worlds_into` with the batch's tables, shapes,
+    bounds and goal rule; ``crashed`` (B, N) bool)."""
+    ob.observe_worlds_into(
+        worlds, t, drones, (st.times, st.pos, st.vel, st.goal, st.arrival),
+        (st.radius, st.height), st.k, (st.low, st.high), (crashed, st.alive, st.reached),
+        (st.goal_tolerance, st.goal_window), out,
     )  # fmt: skip
 
 
@@ -240,20 +241,23 @@ def observe_batch(worlds, drones, crashed, now, st):
     m = worlds.shape[0]
     out = ob.new_observation_outputs(b, n, d)
     flags = _crash_flags(crashed, b, n)
-    row = np.empty(d)
     obs = np.empty((m * n, d), dtype=np.float32)
     per_slot = np.empty((4, m * n))
     crash_out = np.empty(m * n, dtype=np.bool_)
     reached_out = np.empty(m * n, dtype=np.bool_)
+    plan_t = np.zeros(b)
+    for w in worlds:
+        plan_t[w] = now - st.t0[w]
+    _observe(worlds, plan_t, drones, flags, st, out)
     for j in range(m):
         w = worlds[j]
-        t = now - st.t0[w]
-        _observe_one(w, t, drones, flags, st, row, out)
+        t = plan_t[w]
         for i in range(n):
             s = j * n + i
             if out[6][w, i]:
                 st.reached[w, i] = True
-            obs[s] = out[0][w, i]
+            for c in range(d):
+                obs[s, c] = out[0][w, i, c]
             per_slot[0, s] = out[3][w, i]
             per_slot[1, s] = out[4][w, i]
             per_slot[2, s] = out[5][w, i]
@@ -277,7 +281,6 @@ def step_batch(drones, crashed, now, st):
     out = ob.new_observation_outputs(b, n, d)
     flat, error, sep, reached_now = out[0], out[3], out[5], out[6]
     flags = _crash_flags(crashed, b, n)
-    row = np.empty(d)
     obs = np.empty((b * n, d), dtype=np.float32)
     rew = np.empty(b * n)
     term = np.empty(b * n, dtype=np.bool_)
@@ -286,10 +289,13 @@ def step_batch(drones, crashed, now, st):
     reached_out = np.empty(b * n, dtype=np.bool_)
     plan_time = np.empty(b * n)
     ended = np.zeros(b, dtype=np.bool_)
+    plan_t = np.empty(b)
     for w in range(b):
         st.cycles[w] += 1
-        t = now - st.t0[w]
-        _observe_one(w, t, drones, flags, st, row, out)
+        plan_t[w] = now - st.t0[w]
+    _observe(np.arange(b), plan_t, drones, flags, st, out)
+    for w in range(b):
+        t = plan_t[w]
         trunc_w = t >= st.episode_time[w] - 1e-9
         if st.max_cycles >= 0 and st.cycles[w] >= st.max_cycles:
             trunc_w = True
@@ -306,10 +312,12 @@ def step_batch(drones, crashed, now, st):
             if alive:
                 rew[s] = step_reward(error[w, i], sep[w, i] < 1.0, crashed_now, reached_now[w, i],
                                      st.dt, st.weights)  # fmt: skip
-                obs[s] = flat[w, i]
+                for c in range(d):
+                    obs[s, c] = flat[w, i, c]
             else:
                 rew[s] = 0.0
-                obs[s] = 0.0
+                for c in range(d):
+                    obs[s, c] = 0.0
             if crashed_now:
                 st.alive[w, i] = False
                 any_crash = True
