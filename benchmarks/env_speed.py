@@ -106,6 +106,19 @@ def _rate(fn, seconds: float = 3.0) -> float:
     return n / (time.perf_counter() - t0)
 
 
+def _median_pair_ms(first, second, calls: int = 400) -> tuple[float, float]:
+    """Median wall times (ms) of ``first`` and ``second`` called alternately ``calls``
+    times each (medians: robust to the other jobs' time slices)."""
+    t = np.empty((calls, 2))
+    for i in range(calls):
+        t0 = time.perf_counter()
+        first()
+        t1 = time.perf_counter()
+        second()
+        t[i] = t1 - t0, time.perf_counter() - t1
+    return tuple(1e3 * np.median(t, axis=0))
+
+
 def vector_section(worlds: int = 64, seconds: float = 4.0) -> None:
     """The vector env's figures (module docstring), printed."""
     venv = mapf_envs.vector_env(worlds, scenario="arena-1", action="velocity", start="hover")
@@ -149,7 +162,14 @@ def vector_section(worlds: int = 64, seconds: float = 4.0) -> None:
     print(f"  batched fleet alone   {ceil:>12,.0f} drone-steps/s serial, {ceil_par:,.0f} "
           f"parallel (2 s chunks)")  # fmt: skip
     print(f"  vector_env's share of the ceiling: {best * per_step / ceiling:.0%} "
-          f"({best * per_step:,.0f} drone-steps/s)")  # fmt: skip
+          f"({best * per_step:,.0f} drone-steps/s); the ceiling itself is "
+          f"{ceiling / per_step / p_rate:.1f}x one parallel_env")  # fmt: skip
+    # the Python of one vector step: medians of the step and of its fleet's step alone,
+    # alternately (the extra fleet steps only advance the worlds' clocks)
+    step_ms, fleet_ms = _median_pair_ms(lambda: venv.step(zero), lambda: venv.fleet.step(0.02))
+    print(f"  one vector step (median): {step_ms:.3f} ms, its fleet.step(0.02): {fleet_ms:.3f}"
+          f" ms -> Python around the physics {step_ms - fleet_ms:.3f} ms "
+          f"({(step_ms - fleet_ms) / step_ms:.0%} of the step)")  # fmt: skip
     venv.close()
     batch.close()
     batch_par.close()

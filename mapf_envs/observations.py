@@ -27,10 +27,11 @@ Neighbours are all other drones of the scenario (crashed ones too: they are stil
 :class:`ReferenceTable` samples every agent's plan at one time in one array op (the same
 values as :meth:`planners.plan.Plan.position` / ``velocity``).
 
-:func:`observe_worlds` computes everything of one instant (observations, tracking errors,
-separations, crashes, goal flags) for B worlds of N drones at once, arrays (B, N, ...);
-the ParallelEnv calls it with B = 1 and the vector env with its worlds, so both give the
-same numbers to the last bit.
+:func:`observe_worlds_into` computes everything of one instant (observations, tracking
+errors, separations, goal flags) for B worlds of N drones in one compiled loop, arrays
+(B, N, ...); the ParallelEnv calls it through :func:`observe_worlds` with B = 1 and the
+vector env's compiled step with its worlds, so both give the same numbers to the last
+bit.
 """
 
 from __future__ import annotations

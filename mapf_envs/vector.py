@@ -11,10 +11,17 @@ A :class:`gymnasium.vector.VectorEnv` whose sub-envs are agent *slots*: ``num_en
 num_worlds x N`` (N the scenario's agents), one shared policy for every drone, as
 SuperSuit's ``pettingzoo_env_to_vec_env_v1`` does for one ParallelEnv. Everything else is
 the ParallelEnv's (:mod:`mapf_envs.env`: the same options, actions, observations, rewards,
-terminations, truncations, computed by the same array functions
-(:func:`mapf_envs.observations.observe_worlds`)). All drones of all worlds step in one
-batched :class:`mapf_envs.sim.Fleet` (numpy physics; worlds share the scenario's
+terminations, truncations, computed by the same compiled code
+(:func:`mapf_envs.observations.observe_worlds_into`)). All drones of all worlds step in
+one batched :class:`mapf_envs.sim.Fleet` (numpy physics; worlds share the scenario's
 obstacles and arena, never their drones).
+
+A step is three compiled calls around the fleet's step, with no loop over worlds or
+slots in Python: :func:`_prepare_actions` (check, clip and map the live slots' actions),
+:meth:`mapf_envs.sim.Fleet.send_setpoints` (position, velocity and fullstate actions;
+goto and rpm go through command objects) and :func:`step_batch` (observations, rewards,
+terminations, truncations and infos of every world over :class:`BatchState`). Only the
+worlds that end go through Python, to be reset.
 
 Spaces: ``single_observation_space`` / ``single_action_space`` are the ParallelEnv's
 per-agent spaces (flat observations only); ``observation_space`` / ``action_space`` their

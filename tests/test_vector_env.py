@@ -311,3 +311,47 @@ def test_floor_start_worlds_reset_taken_off():
     np.testing.assert_allclose(obs[:, 0:3], starts, atol=0.15)
     assert np.all(venv.fleet.status().motors_on)
     venv.close()
+
+
+def test_dead_slots_actions_are_ignored_live_ones_checked():
+    venv = mapf_envs.vector_env(2, scenario="arena-1", action="velocity", start="hover",
+                                clip_actions=True)  # fmt: skip
+    n = venv.n
+    venv.reset(seed=0)
+    act = np.zeros((venv.num_envs, 4))
+    act[n + 1] = [0.0, 0.0, 1.0, 0.0]  # world 1, agent 1 climbs out of the arena
+    for _ in range(150):
+        _, _, term, _, _ = venv.step(act)
+        if term[n + 1]:
+            break
+    assert term[n + 1]
+    act[n + 1] = np.nan  # dead: ignored
+    _, _, _, _, infos = venv.step(act)
+    assert not infos["live"][n + 1] and infos["live"][n + 2]
+    act[n + 2, 3] = np.inf  # live: refused, naming the slot and the field
+    with pytest.raises(ValueError, match=r"slot 5: velocity action field 'yaw_rate'"):
+        venv.step(act)
+    venv.close()
+
+
+def test_observed_references_follow_each_worlds_current_plan():
+    from mapf_envs.observations import observation_layout
+    from mapf_envs.scenarios import random_scenario
+
+    def sampler(rng):
+        return random_scenario(int(rng.integers(1000)), density=0.0)
+
+    venv = mapf_envs.vector_env(3, scenario=sampler, action="velocity", start="hover",
+                                max_cycles=4)  # fmt: skip
+    n = venv.n
+    ref = observation_layout()["ref_pos"]
+    venv.reset(seed=1)
+    sizes = set()
+    for _ in range(13):
+        obs, *_ = venv.step(np.zeros((venv.num_envs, 4)))
+        sizes.add(venv._tables.times.shape[2])
+        for w, plan in enumerate(venv.plans):
+            want = [plan.position(i, venv.plan_time[w]) for i in range(n)]
+            np.testing.assert_allclose(obs[w * n : (w + 1) * n, ref], want, atol=1e-5)
+    assert len(sizes) > 1  # the tables grew on the way (the compiled step follows them)
+    venv.close()
