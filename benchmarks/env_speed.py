@@ -12,7 +12,10 @@ Then, in the same run, the vector env (:func:`mapf_envs.vector_env`) against its
 * ``vector_env(64 worlds of arena-1, numpy, velocity)``, zero actions: agent-steps/s,
   and one ``parallel_env`` the same way (the ratio);
 * the batched fleet alone (the same 192 drones in 64 worlds, 500 Hz) stepped in 2 s
-  chunks: drone-steps/s, the ceiling, and the vector env's share of it;
+  chunks: drone-steps/s, the ceiling, the vector env's share of it, and the ceiling's own
+  ratio to one ``parallel_env`` (no vector env can beat that ratio at these rates);
+* the Python around one vector step: the median step against the median
+  ``fleet.step(0.02)`` of the same batch, called alternately;
 * the reset stall of 64 worlds of random obstacle-free scenarios (``random_scenario(k,
   density=0)``: a new CCBS plan every episode) with the episode pool;
 * per-call overhead: the Python of one ``parallel_env`` step of arena-1 (3 drones) beyond
