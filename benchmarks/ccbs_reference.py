@@ -48,7 +48,7 @@ def run_row(row: dict, time_limit: float, branching: str) -> dict:
     tasks = planners.load_task(DATA / key / row["task"], int(row["n_agents"]))
     k = int(row["connectedness"]) if row["connectedness"] else 2
     t0 = time.perf_counter()
-    res = planners.ccbs(
+    res = planners.solve(
         world,
         [t.start for t in tasks],
         [t.goal for t in tasks],
@@ -145,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     import planners
 
     g = planners.Grid(__import__("numpy").zeros((3, 3), dtype=bool))
-    planners.ccbs(g, [(0, 0), (2, 2)], [(2, 2), (0, 0)])
+    planners.solve(g, [(0, 0), (2, 2)], [(2, 2), (0, 0)])
     results: list[dict] = []
     t0 = time.perf_counter()
     if a.jobs > 1:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planners.plan import Plan
-from planners.validate import validate
+from planners.validator import validate
 
 
 @dataclass(frozen=True)

@@ -92,7 +92,7 @@ def _plan_run(a: argparse.Namespace) -> int:
         shapes = shapes[: a.agents]
         names = names[: a.agents] if names else None
     load_s = time.perf_counter() - t_load
-    result = planners.ccbs(
+    result = planners.solve(
         world,
         [t.start for t in tasks],
         [t.goal for t in tasks],

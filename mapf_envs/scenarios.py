@@ -42,7 +42,7 @@ Presets (:func:`scenarios` lists them, :func:`get_scenario` builds one):
 ``get_scenario`` also takes a path to our YAML scenario file
 (:func:`planners.formats.load_scenario`, see :func:`from_yaml`).
 
-Planning: :func:`plan_scenario` runs :func:`planners.ccbs.ccbs` and caches the Plan per
+Planning: :func:`plan_scenario` runs :func:`planners.solve` and caches the Plan per
 scenario content and planner options (:func:`plan_cache_clear` empties the cache); a
 failure raises :class:`PlanningError` naming the scenario and the CCBS status.
 """
@@ -60,10 +60,11 @@ from pathlib import Path
 
 import numpy as np
 
-from planners.ccbs import CCBSConfig, ccbs
+from planners.ccbs import CCBSConfig
 from planners.geometry import Shape
 from planners.graph import Grid, build_graph
 from planners.plan import Plan
+from planners.solver import solve
 
 Cell = tuple[int, int, int]
 Box3 = tuple[tuple[float, float, float], tuple[float, float, float]]
@@ -214,7 +215,7 @@ def plan_scenario(scenario: Scenario, config: CCBSConfig | None = None) -> Plan:
     if plan is not None:
         return plan
     try:
-        res = ccbs(
+        res = solve(
             scenario.grid,
             list(scenario.starts),
             list(scenario.goals),

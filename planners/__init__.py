@@ -3,13 +3,22 @@
 Typical use::
 
     import planners
-    grid = planners.load_map("map.xml")
-    tasks = planners.load_task("task.xml", n_agents=10, world=grid)
-    result = planners.ccbs(grid, [t.start for t in tasks], [t.goal for t in tasks])
+    grid = planners.load_map(planners.examples.path("room-8-8.xml"))
+    tasks = planners.load_task(planners.examples.path("room-8-8-task.xml"), world=grid)
+    result = planners.solve(grid, [t.start for t in tasks], [t.goal for t in tasks])
     if result.solved:
-        print(result.sum_of_costs, result.makespan)
+        print(result.sum_of_costs, result.lower_bound, result.makespan)
         assert planners.validate(result.plan, grid).ok
         planners.save("plan.json", result.plan)
+
+``planners.solve(..., algorithm="ccbs" | "eccbs" | "pp", w=..., anytime=...)`` runs optimal
+CCBS, bounded-suboptimal CCBS or prioritized planning. The modules, one concept each:
+:mod:`~planners.geometry` (moving disks and cylinders), :mod:`~planners.graph`,
+:mod:`~planners.conflicts` (conflict tables), :mod:`~planners.constraints` (constraints and
+branching rules), :mod:`~planners.sipp`, :mod:`~planners.ccbs`, :mod:`~planners.eccbs`,
+:mod:`~planners.pp`, :mod:`~planners.problem`, :mod:`~planners.plan`,
+:mod:`~planners.validator`, :mod:`planners.io` (one module per file format) and
+:mod:`~planners.examples` (small instances shipped with the package).
 """
 
 from __future__ import annotations
@@ -17,7 +26,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from planners.ccbs import CCBSConfig, CCBSResult, SearchStats, ccbs
+import planners.ccbs  # noqa: F401  (planners.ccbs is the module, not a function)
+from planners.ccbs import CCBSConfig, CCBSResult, Heuristic, SearchStats
+from planners.conflicts import ConflictKind
+from planners.constraints import Branching
 from planners.formats import (
     AgentTask,
     FormatError,
@@ -41,12 +53,19 @@ from planners.formats import (
 from planners.geometry import Shape
 from planners.graph import Graph, Grid, Roadmap, build_graph, grid_moves
 from planners.plan import Plan
-from planners.validate import ValidationReport, Violation, validate
+from planners.problem import MEMORY_LIMIT, MemoryLimitExceeded
+from planners.solver import ALGORITHMS, solve
+from planners.validator import ValidationReport, Violation, validate
+
+#: the result type of every algorithm
+SearchResult = CCBSResult
 
 __all__ = [
+    "ALGORITHMS", "MEMORY_LIMIT", "Branching", "ConflictKind", "Heuristic",
+    "MemoryLimitExceeded", "SearchResult", "solve",
     "AgentTask", "CCBSConfig", "CCBSResult", "FormatError", "Graph", "Grid", "GridScenario",
     "Plan", "ReferenceConfig", "Roadmap", "SearchStats", "Shape", "ValidationReport",
-    "Violation", "build_graph", "ccbs", "check_task", "config_from_reference", "grid_moves",
+    "Violation", "build_graph", "check_task", "config_from_reference", "grid_moves",
     "load", "load_config", "load_log", "load_map", "load_movingai_map", "load_plan",
     "load_scen", "load_scenario", "load_task", "save", "save_config", "save_log", "save_map",
     "save_plan", "save_roadmap", "save_scenario", "save_task", "validate",

@@ -46,56 +46,72 @@ import heapq
 import itertools
 import math
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from enum import IntEnum
 
 import numpy as np
 
-from planners.geometry import (
+from planners.conflicts import (
     C_A1,
     C_A2,
     C_I1,
     C_I2,
     C_KIND,
     C_OVER,
-    EPS,
-    INF,
     N_CONFLICT_FIELDS,
-    Shape,
+    ConflictKind,
     child_conflicts,
     choose_conflict,
+    greedy_cardinal_bound,
+)
+from planners.constraints import (
+    NO_CONSTRAINTS,
+    POSITIVE,
+    Branching,
+    add_landmark,
+    as_positive,
+    negative_rows,
+    satisfies,
+)
+from planners.geometry import (
+    EPS,
+    INF,
+    Shape,
     conflict_geometry,
     first_conflict,
-    greedy_cardinal_bound,
-    pair_extent,
     path_box,
 )
-from planners.graph import Graph, Grid, Roadmap, build_graph
-from planners.jitcache import njit
+from planners.graph import Graph, Grid, Roadmap
 from planners.plan import Plan
-from planners.sipp import (
-    _NO_CONSTRAINTS,
-    Constraint,
-    Distances,
-    Path,
-    Workspace,
-    sipp,
-)
+from planners.problem import Problem, TimeLimitReached, build_problem
+from planners.sipp import Path, sipp
 
 
-class TimeLimitReached(Exception):
-    """Raised between low-level searches when the search's deadline has passed."""
+class Heuristic(IntEnum):
+    """The high-level heuristic (the reference's ``hlh_type`` codes)."""
+
+    #: no heuristic: OPEN is ordered by cost
+    NONE = 0
+    #: the LP bound: minimise sum x_a subject to x_a + x_b >= delta_ab over cardinal conflicts
+    LP = 1
+    #: greedy matching of disjoint cardinal conflicts by their cost rise
+    GREEDY_MATCHING = 2
 
 
 @dataclass(frozen=True)
 class CCBSConfig:
-    """Search options; every limit has a default and ``None`` where it can be off."""
+    """Search options; every limit has a default and ``None`` where it can be off.
+
+    ``hlh_type`` takes a :class:`Heuristic` or its code (0, 1, 2), ``branching`` a
+    :class:`~planners.constraints.Branching` or its name ("stay", "delta", "reference");
+    both are stored as the enum."""
 
     use_cardinal: bool = True
     use_disjoint_splitting: bool = True
-    hlh_type: int = 2
-    branching: Literal["stay", "delta", "reference"] = "stay"
+    hlh_type: Heuristic = Heuristic.GREEDY_MATCHING
+    branching: Branching = Branching.STAY
     #: delta-BR's gamma in (0, 1): the share of the collision window given to the mover;
     #: 0.9 expands 1.7x fewer nodes than 0.5 on roadmap-sparse (n = 15) and the same
     #: on grids, with the same (optimal) costs
@@ -106,13 +122,14 @@ class CCBSConfig:
     node_limit: int | None = None
 
     def __post_init__(self) -> None:
-        if self.hlh_type not in (0, 1, 2):
-            raise ValueError(f"CCBSConfig.hlh_type must be 0, 1 or 2, got {self.hlh_type!r}")
-        if self.branching not in ("stay", "delta", "reference"):
-            raise ValueError(
-                "CCBSConfig.branching must be 'stay', 'delta' or 'reference', "
-                f"got {self.branching!r}"
-            )
+        h = self.hlh_type
+        if isinstance(h, bool) or not isinstance(h, int) or h not in (0, 1, 2):
+            raise ValueError(f"CCBSConfig.hlh_type must be 0, 1 or 2, got {h!r}")
+        object.__setattr__(self, "hlh_type", Heuristic(h))
+        try:
+            object.__setattr__(self, "branching", Branching.parse(self.branching))
+        except ValueError as err:
+            raise ValueError(f"CCBSConfig.{err}") from None
         if not 0.0 < self.gamma < 1.0:
             raise ValueError(f"CCBSConfig.gamma must be in (0, 1), got {self.gamma!r}")
         if not self.time_limit > 0.0:
@@ -137,12 +154,20 @@ class SearchStats:
 
 @dataclass
 class CCBSResult:
-    """``status``: 'solved', 'time_limit', 'node_limit' or 'infeasible' (no plan exists)."""
+    """The outcome of a search (every algorithm returns one).
+
+    ``status``: 'solved', 'time_limit', 'node_limit' or 'infeasible' (no plan exists);
+    an anytime or bounded search that stopped at its limit with a plan in hand reports
+    'time_limit' and keeps the plan. ``lower_bound`` (s) is a proven lower bound on the
+    optimal sum of costs (NaN when the algorithm proves none, as prioritized planning);
+    ``algorithm`` names the search ('ccbs', 'eccbs', 'pp')."""
 
     status: str
     plan: Plan | None
     paths: list[Path] | None
     stats: SearchStats
+    lower_bound: float = math.nan
+    algorithm: str = "ccbs"
 
     @property
     def solved(self) -> bool:
@@ -158,6 +183,19 @@ class CCBSResult:
     def makespan(self) -> float:
         """Latest arrival time at a goal over the agents (s); NaN without paths."""
         return float(max(p.cost for p in self.paths)) if self.paths else math.nan
+
+    @property
+    def has_plan(self) -> bool:
+        """True when the result carries a conflict-free plan (solved, or an anytime or
+        bounded search's best plan when it stopped at its limit)."""
+        return self.paths is not None
+
+    @property
+    def suboptimality(self) -> float:
+        """Sum of costs over the lower bound (>= 1; NaN without both)."""
+        if not self.paths or not self.lower_bound > 0.0:
+            return math.nan
+        return self.sum_of_costs / self.lower_bound
 
 
 @dataclass(slots=True)
@@ -228,132 +266,10 @@ class _PathArena:
         return pid
 
 
-class _Problem:
-    def __init__(self, graphs, starts, goals, shapes, speeds, names):
-        self.graphs: list[Graph] = graphs
-        self.dists: list[Distances] = []
-        self.workspaces: list[Workspace] = []
-        cache: dict[int, tuple[Distances, Workspace]] = {}
-        for g in graphs:
-            if id(g) not in cache:
-                cache[id(g)] = (Distances(g), Workspace(g))
-            self.dists.append(cache[id(g)][0])
-            self.workspaces.append(cache[id(g)][1])
-        self.starts = starts
-        self.goals = goals
-        self.shapes = shapes
-        self.speeds = speeds
-        self.names = names
-        self.n = len(starts)
-        self.extent = [[pair_extent(a, b) for b in shapes] for a in shapes]
-        ext = np.array(self.extent, dtype=float).reshape(self.n, self.n, 2)
-        #: per pair: horizontal and vertical collision extents, as arrays for the kernels
-        self.extent_r = np.ascontiguousarray(ext[:, :, 0])
-        self.extent_h = np.ascontiguousarray(ext[:, :, 1])
-
-
-#: branching rules as the constraint kernel's codes
-_BRANCHING_CODE = {"stay": 0, "delta": 1, "reference": 2}
-
-
-@njit(cache=True)
-def _move_index(indptr, targets, u, v):
-    """CSR index of the move u -> v (targets sorted per vertex), -1 if there is none.
-
-    The same search as planners.sipp's ``_find_edge``, written again on purpose: numba's
-    on-disk cache only notices changes to the file a kernel is defined in, so a cached
-    kernel that called into sipp.py would keep running a stale copy of it."""
-    lo, hi = indptr[u], indptr[u + 1]
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if targets[mid] < v:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo if lo < indptr[u + 1] and targets[lo] == v else -1
-
-
-@njit(cache=True)
-def _put(out, r, agent, u, v, t1, t2, positive, e, stay):
-    """Write row r of a constraint array (fields in Constraint's order)."""
-    out[r, 0] = agent
-    out[r, 1] = u
-    out[r, 2] = v
-    out[r, 3] = t1
-    out[r, 4] = t2
-    out[r, 5] = positive
-    out[r, 6] = e
-    out[r, 7] = stay
-
-
-@njit(cache=True)
-def _one(agent, u, v, t1, t2, positive, e, stay):
-    """A constraint array of one row."""
-    out = np.empty((1, 8))
-    _put(out, 0, agent, u, v, t1, t2, positive, e, stay)
-    return out
-
-
-@njit(cache=True)
-def _side_rows(me, vm, tm, i_me, vo, to, i_other, end_me, cs, ce, mode, gamma, indptr, targets):
-    """Constraint rows (one per row, fields in Constraint's order) for agent ``me``'s side
-    of a conflict between its action i_me and the other agent's action i_other; see
-    :class:`CCBSConfig` for the rules."""
-    km, ko = vm.shape[0], vo.shape[0]
-    s_me = tm[i_me]
-    u = vm[i_me]
-    v = vm[min(i_me + 1, km - 1)]
-    me_waits = u == v
-    ot_waits = vo[i_other] == vo[min(i_other + 1, ko - 1)]
-    e = -1 if me_waits else _move_index(indptr, targets, u, v)
-    if mode == 2 or me_waits == ot_waits:
-        return _one(me, u, v, s_me, end_me, 0.0, e, 0.0)
-    if me_waits:
-        w_start, w_end = s_me, (INF if i_me == km - 1 else tm[i_me + 1])
-    else:
-        w_start, w_end = to[i_other], (INF if i_other == ko - 1 else to[i_other + 1])
-    if mode == 0:
-        # the mover keeps the reference's constraint (no start while it would still hit the
-        # wait as it is); the waiter may not arrive before the mover has passed and still be
-        # there when its wait now ends (for a parked waiter: its final arrival comes after
-        # the mover has passed). Every plan breaking both collides.
-        if me_waits:
-            return _one(me, u, u, ce, w_end, 0.0, -1.0, 1.0)
-        return _one(me, u, v, s_me, end_me, 0.0, e, 0.0)
-    if w_end == INF and w_start <= cs - EPS:
-        # the waiter is parked at its goal since before the mover comes by: either it stays
-        # parked from cs on (then the move collides for every later start: forbid it from
-        # now on) or its final arrival is at cs or later
-        if me_waits:
-            return _one(me, u, u, cs, INF, 1.0, -1.0, 0.0)
-        return _one(me, u, v, s_me, INF, 0.0, e, 0.0)
-    delta = min(gamma * (ce - cs), w_end - cs)
-    if not me_waits:
-        return _one(me, u, v, s_me, s_me + delta, 0.0, e, 0.0)
-    a, b = indptr[u], indptr[u + 1]
-    out = np.empty((1 + b - a, 8))
-    _put(out, 0, me, u, u, cs + delta, ce, 0.0, -1.0, 0.0)
-    for k in range(a, b):
-        _put(out, 1 + k - a, me, u, targets[k], cs + delta, ce, 0.0, k, 0.0)
-    return out
-
-
-@njit(cache=True)
-def negative_rows(a1, v1, t1, i1, a2, v2, t2, i2, geo, mode, gamma, ip1, tg1, ip2, tg2):
-    """Both sides' negative constraints of a conflict of agents a1 < a2 at actions i1, i2
-    (paths as vertices and times); ``geo`` is the pair's conflict_geometry."""
-    end1, end2, cs, ce = geo
-    if math.isnan(end1) or math.isnan(end2):
-        raise AssertionError("a conflict between actions that do not collide")
-    rows1 = _side_rows(a1, v1, t1, i1, v2, t2, i2, end1, cs, ce, mode, gamma, ip1, tg1)
-    rows2 = _side_rows(a2, v2, t2, i2, v1, t1, i1, end2, cs, ce, mode, gamma, ip2, tg2)
-    return rows1, rows2
-
-
 class CCBS:
     """One CCBS search; use :func:`ccbs` unless you need the object."""
 
-    def __init__(self, problem: _Problem, config: CCBSConfig) -> None:
+    def __init__(self, problem: Problem, config: CCBSConfig) -> None:
         self.p = problem
         self.cfg = config
         self.stats = SearchStats()
@@ -361,7 +277,9 @@ class CCBS:
         self.arena = _PathArena()
         #: per pair of path ids (lower agent first) with a conflict: its _ConflictInfo
         self.info: dict[tuple[int, int], _ConflictInfo] = {}
-        self.branching = _BRANCHING_CODE[config.branching]
+        self.branching = int(config.branching)
+        #: the largest f popped from OPEN so far: a lower bound on the optimal sum of costs
+        self.lower_bound = 0.0
 
     # ------------------------------------------------------------- low level
     def _plan(self, agent: int, constraints: np.ndarray) -> Path:
@@ -391,8 +309,12 @@ class CCBS:
             ia, ib = first_conflict(pa.pos, pa.times, pb.pos, pb.times, R, H)
             if ia >= 0:
                 t = min(float(pa.times[ia]), float(pb.times[ib]))
-                kind = -1 if self.cfg.use_cardinal else 0
-                rows.append((a, b, ia, ib, t, kind, 0.0))
+                kind = (
+                    ConflictKind.UNCLASSIFIED
+                    if self.cfg.use_cardinal
+                    else ConflictKind.NON_CARDINAL
+                )
+                rows.append((a, b, ia, ib, t, int(kind), 0.0))
         return np.array(rows, dtype=float).reshape(-1, N_CONFLICT_FIELDS)
 
     def _info(self, node: _Node, row: np.ndarray) -> _ConflictInfo:
@@ -430,23 +352,23 @@ class CCBS:
         d1, d2 = costs
         if math.isinf(d1) and math.isinf(d2):
             return False
-        kind, over = 0, 0.0
+        kind, over = ConflictKind.NON_CARDINAL, 0.0
         if math.isinf(d1) or math.isinf(d2):
-            kind, over = 2, (d2 if math.isinf(d1) else d1)
+            kind, over = ConflictKind.CARDINAL, (d2 if math.isinf(d1) else d1)
         elif d1 > EPS and d2 > EPS:
-            kind, over = 2, min(d1, d2)
+            kind, over = ConflictKind.CARDINAL, min(d1, d2)
         elif d1 > EPS or d2 > EPS:
-            kind = 1
-        row[C_KIND] = kind
+            kind = ConflictKind.SEMI_CARDINAL
+        row[C_KIND] = int(kind)
         row[C_OVER] = over
         return True
 
     def _heuristic(self, table: np.ndarray) -> float:
-        if self.cfg.hlh_type == 0 or len(table) == 0:
+        if self.cfg.hlh_type == Heuristic.NONE or len(table) == 0:
             return 0.0
-        if self.cfg.hlh_type == 2:
+        if self.cfg.hlh_type == Heuristic.GREEDY_MATCHING:
             return greedy_cardinal_bound(table, self.p.n)
-        card = table[(table[:, C_KIND] == 2) & (table[:, C_OVER] > 0.0)]
+        card = table[(table[:, C_KIND] == ConflictKind.CARDINAL) & (table[:, C_OVER] > 0.0)]
         if len(card) == 0:
             return 0.0
         from scipy.optimize import linprog
@@ -477,7 +399,7 @@ class CCBS:
         """Run the search within ``time_limit`` (s) and ``node_limit``; the result carries the
         status, the plan and the stats."""
         t0 = time.perf_counter()
-        self.deadline = t0 + self.cfg.time_limit
+        self.deadline = min(t0 + self.cfg.time_limit, self.p.deadline)
         # the search makes no reference cycles (nodes, paths and arrays form a tree), so
         # reference counting frees everything; the cyclic collector would only rescan
         # the ever larger set of live nodes (5-10% of the time on long searches)
@@ -487,7 +409,7 @@ class CCBS:
             return self._solve(t0)
         except TimeLimitReached:
             self.stats.runtime_s = time.perf_counter() - t0
-            return CCBSResult("time_limit", None, None, self.stats)
+            return CCBSResult("time_limit", None, None, self.stats, self.lower_bound)
         finally:
             if collecting:
                 gc.enable()
@@ -496,7 +418,7 @@ class CCBS:
         p = self.p
         paths = []
         for a in range(p.n):
-            path = self._plan(a, _NO_CONSTRAINTS)
+            path = self._plan(a, NO_CONSTRAINTS)
             if math.isinf(path.cost):
                 self.stats.runtime_s = time.perf_counter() - t0
                 return CCBSResult("infeasible", None, None, self.stats)
@@ -506,7 +428,7 @@ class CCBS:
             paths,
             pids,
             float(sum(x.cost for x in paths)),
-            [_NO_CONSTRAINTS] * p.n,
+            [NO_CONSTRAINTS] * p.n,
             self._root_table(paths),
         )
         if not self.cfg.use_cardinal:
@@ -528,11 +450,12 @@ class CCBS:
         while open_heap:
             if time.perf_counter() > self.deadline:
                 self.stats.runtime_s = time.perf_counter() - t0
-                return CCBSResult("time_limit", None, None, self.stats)
+                return CCBSResult("time_limit", None, None, self.stats, self.lower_bound)
             if self.cfg.node_limit is not None and self.stats.hl_expanded >= self.cfg.node_limit:
                 self.stats.runtime_s = time.perf_counter() - t0
-                return CCBSResult("node_limit", None, None, self.stats)
+                return CCBSResult("node_limit", None, None, self.stats, self.lower_bound)
             f, *_, node = heapq.heappop(open_heap)
+            self.lower_bound = max(self.lower_bound, f)
             if node.n_settled < len(node.table):
                 if not self._settle(node):
                     continue
@@ -542,13 +465,14 @@ class CCBS:
             if len(node.table) == 0:
                 self.stats.runtime_s = time.perf_counter() - t0
                 plan = self._to_plan(node.paths)
-                return CCBSResult("solved", plan, node.paths, self.stats)
+                lb = max(self.lower_bound, node.cost)
+                return CCBSResult("solved", plan, node.paths, self.stats, lb)
             self.stats.hl_expanded += 1
             r = choose_conflict(node.table)
             kind = node.table[r, C_KIND]
-            if kind == 2:
+            if kind == ConflictKind.CARDINAL:
                 self.stats.cardinal_solved += 1
-            elif kind == 1:
+            elif kind == ConflictKind.SEMI_CARDINAL:
                 self.stats.semicardinal_solved += 1
             for child in self._children(node, r):
                 push(child)
@@ -564,19 +488,20 @@ class CCBS:
         acts = (int(row[C_I1]), int(row[C_I2]))
         positives: list[np.ndarray | None] = [None, None]
         if self.cfg.use_disjoint_splitting:
-            n_pos = [int(np.count_nonzero(node.arrs[a][:, _POSITIVE])) for a in agents]
+            n_pos = [int(np.count_nonzero(node.arrs[a][:, POSITIVE])) for a in agents]
             moves = [
                 paths[a].vertices[i] != paths[a].vertices[min(i + 1, len(paths[a].vertices) - 1)]
                 for a, i in zip(agents, acts)
             ]
             # the other side gets the first negative constraint made positive
             if moves[0] and n_pos[1] > n_pos[0]:
-                positives[1] = _as_positive(neg[0][0])
+                positives[1] = as_positive(neg[0][0])
             elif moves[1]:
-                positives[0] = _as_positive(neg[1][0])
+                positives[0] = as_positive(neg[1][0])
             elif moves[0]:
-                positives[1] = _as_positive(neg[0][0])
-        fresh_kind = -1 if self.cfg.use_cardinal else 0
+                positives[1] = as_positive(neg[0][0])
+        fresh = ConflictKind.UNCLASSIFIED if self.cfg.use_cardinal else ConflictKind.NON_CARDINAL
+        fresh_kind = int(fresh)
         arena = self.arena
         children = []
         for side in (0, 1):
@@ -596,9 +521,9 @@ class CCBS:
             positive = positives[side]
             if positive is not None:
                 pa = int(positive[0])
-                if not _satisfies(paths[pa], positive):
+                if not satisfies(paths[pa], positive):
                     continue
-                merged = _add_landmark(arrs[pa], positive)
+                merged = add_landmark(arrs[pa], positive)
                 n_new += len(merged) - len(arrs[pa])
                 arrs[pa] = merged
             new_paths = list(paths)
@@ -628,7 +553,7 @@ class CCBS:
                 table,
                 0.0,
                 node.n_cons + n_new,
-                len(table) if fresh_kind == 0 else n_kept,
+                len(table) if fresh == ConflictKind.NON_CARDINAL else n_kept,
             )
             # until its new conflicts are classified, the parent's bound holds for the
             # child: its cost, plus the heuristic of the conflicts it inherits (the
@@ -644,56 +569,11 @@ class CCBS:
         return Plan(tuple(self.p.names), tuple(wps), tuple(self.p.shapes))
 
 
-#: columns of a constraint array (the fields of planners.sipp.Constraint, in order)
-_U, _V, _T1, _T2, _POSITIVE = (
-    Constraint._fields.index(f) for f in ("u", "v", "t1", "t2", "positive")
-)
-
-
-def _as_positive(row: np.ndarray) -> np.ndarray:
-    """A constraint row made positive (the agent must make that move)."""
-    out = row.copy()
-    out[_POSITIVE] = 1.0
-    return out
-
-
-def _add_landmark(arr: np.ndarray, new: np.ndarray) -> np.ndarray:
-    """An agent's constraint array with the positive row ``new`` added where that keeps
-    its landmarks exact for SIPP, which meets them one after another in window order
-    (``arr`` itself when ``new`` is left out or implied).
-
-    Each positive constraint only asks for *some* start of its move inside its window, so
-    two positives on the same move with nested windows are met by one move: the outer one
-    is implied by the inner and dropped. Two positives whose windows overlap otherwise
-    could be met in either order, or by one move, which the ordered search does not see;
-    then ``new`` is left out. Leaving out a disjoint-splitting positive keeps the split
-    sound (the child only loses pruning), so the search stays optimal."""
-    t1, t2 = new[_T1], new[_T2]
-    overlapping = np.flatnonzero(
-        (arr[:, _POSITIVE] != 0.0)
-        & (arr[:, _U] != arr[:, _V])
-        & (np.maximum(arr[:, _T1], t1) <= np.minimum(arr[:, _T2], t2) + EPS)
-    )
-    if len(overlapping) == 0:
-        return np.concatenate((arr, new[None]))
-    if len(overlapping) == 1:
-        i = int(overlapping[0])
-        old = arr[i]
-        if old[_U] == new[_U] and old[_V] == new[_V]:
-            if t1 - EPS <= old[_T1] and old[_T2] <= t2 + EPS:
-                return arr  # old is inside new: new adds nothing
-            if old[_T1] - EPS <= t1 and t2 <= old[_T2] + EPS:
-                # new is inside old: old is implied
-                return np.concatenate((arr[:i], arr[i + 1 :], new[None]))
-    return arr
-
-
-def _satisfies(path: Path, positive: np.ndarray) -> bool:
-    """Whether the path starts the positive constraint's move inside its window."""
-    v, t = path.vertices, path.times
-    # waits are explicit nodes, so a move departs at its node's time
-    dep = t[:-1][(v[:-1] == positive[_U]) & (v[1:] == positive[_V])]
-    return bool(np.any((positive[_T1] - EPS <= dep) & (dep < positive[_T2])))
+def search(problem: Problem, config: CCBSConfig | None = None) -> CCBSResult:
+    """Run optimal CCBS on a built problem (:func:`planners.problem.build_problem`); the
+    search stops at ``config.time_limit`` or the problem's deadline, whichever is first."""
+    warm_up()
+    return CCBS(problem, config or CCBSConfig()).solve()
 
 
 def ccbs(
@@ -707,53 +587,18 @@ def ccbs(
     config: CCBSConfig | None = None,
     agents: Sequence[str] | None = None,
 ) -> CCBSResult:
-    """Plan collision-free, sum-of-costs optimal paths for all agents.
+    """Deprecated: use ``planners.solve(..., algorithm="ccbs")`` (the same search; this
+    name now belongs to the module :mod:`planners.ccbs`). Removed in the next release."""
+    warnings.warn(
+        "planners.ccbs.ccbs() is deprecated: use planners.solve(world, starts, goals, "
+        "algorithm='ccbs', ...)",
+        DeprecationWarning,
+        stacklevel=2,
+    )
+    from planners.solver import solve
 
-    ``starts``/``goals``: grid cell indices (tuples) for a Grid, vertex ids for a Roadmap
-    or Graph. ``shapes``: one Shape for all or one per agent (default: the reference's disk
-    of radius sqrt(2)/4 cells). ``speed`` in coordinate units per second, one or per agent.
-    Raises ValueError for bad input (the message names the agent and what is wrong)."""
-    config = config or CCBSConfig()
-    n = len(starts)
-    if len(goals) != n:
-        raise ValueError(f"ccbs: {n} starts but {len(goals)} goals")
-    names = list(agents) if agents is not None else [f"agent_{i}" for i in range(n)]
-    if len(names) != n:
-        raise ValueError(f"ccbs: {n} agents but {len(names)} names")
-    cell = world.cell_size if isinstance(world, Grid) else 1.0
-    if shapes is None:
-        shape_list = [Shape(math.sqrt(2.0) / 4.0 * cell)] * n
-    elif isinstance(shapes, Shape):
-        shape_list = [shapes] * n
-    else:
-        shape_list = list(shapes)
-        if len(shape_list) != n:
-            raise ValueError(f"ccbs: {n} agents but {len(shape_list)} shapes")
-    speeds = [float(speed)] * n if np.ndim(speed) == 0 else [float(s) for s in speed]
-    if len(speeds) != n:
-        raise ValueError(f"ccbs: {n} agents but {len(speeds)} speeds")
-    for name, s in zip(names, speeds):
-        if not (s > 0.0 and math.isfinite(s)):
-            raise ValueError(f"ccbs: agent {name}: speed must be > 0, got {s}")
-    graphs: list[Graph] = []
-    cache: dict[Shape, Graph] = {}
-    for shp in shape_list:
-        if isinstance(world, Graph):
-            graphs.append(world)
-        elif isinstance(world, Roadmap):
-            g = cache.get(Shape(1.0)) or build_graph(world)
-            cache[Shape(1.0)] = g
-            graphs.append(g)
-        else:
-            if shp not in cache:
-                cache[shp] = build_graph(world, connectedness, shp)
-            graphs.append(cache[shp])
-    start_ids = [_vertex(world, s, names[i], "start") for i, s in enumerate(starts)]
-    goal_ids = [_vertex(world, g, names[i], "goal") for i, g in enumerate(goals)]
-    problem = _Problem(graphs, start_ids, goal_ids, shape_list, speeds, names)
-    _check_endpoints(problem)
-    warm_up()
-    return CCBS(problem, config).solve()
+    return solve(world, starts, goals, shapes=shapes, speed=speed,
+                 connectedness=connectedness, config=config, agents=agents)  # fmt: skip
 
 
 _COMPILED = False
@@ -769,36 +614,6 @@ def warm_up() -> None:
     grid = Grid(np.zeros((2, 3), dtype=bool))
     # a head-on swap in a 2 x 3 grid exercises moves, waits, vertex and move constraints
     # and landmarks, in every branching mode
-    for branching in ("stay", "delta", "reference"):
-        ccbs(grid, [(0, 0), (0, 2)], [(0, 2), (0, 0)], config=CCBSConfig(branching=branching))
-
-
-def _vertex(world, spec, name: str, what: str) -> int:
-    if isinstance(world, Grid):
-        idx = tuple(int(v) for v in spec)
-        if not world.contains(idx):
-            raise ValueError(f"ccbs: agent {name}: {what} {idx} is off the grid {world.shape}")
-        if world.occupied[idx]:
-            raise ValueError(f"ccbs: agent {name}: {what} {idx} is on an obstacle")
-        return world.vertex_id(idx)
-    vid = int(spec)
-    n = len(world.coords)
-    if not 0 <= vid < n:
-        raise ValueError(f"ccbs: agent {name}: {what} vertex {vid} does not exist (0..{n - 1})")
-    return vid
-
-
-def _check_endpoints(problem: _Problem) -> None:
-    names = problem.names
-    for kind, ids in (("start", problem.starts), ("goal", problem.goals)):
-        seen: dict[int, str] = {}
-        for name, v in zip(names, ids):
-            if v in seen:
-                raise ValueError(f"ccbs: agents {seen[v]} and {name} share the {kind} vertex {v}")
-            seen[v] = name
-    for i in range(problem.n):
-        if not math.isfinite(problem.dists[i].to(problem.goals[i])[problem.starts[i]]):
-            raise ValueError(
-                f"ccbs: agent {names[i]}: the goal is unreachable from the start "
-                f"(no sequence of valid moves connects them)"
-            )
+    for branching in Branching:
+        problem = build_problem(grid, [(0, 0), (0, 2)], [(0, 2), (0, 0)])
+        CCBS(problem, CCBSConfig(branching=branching)).solve()

@@ -14,10 +14,10 @@ computes its ends exactly: the extremes of a linear function over a convex polyg
 intersected with an ellipse are found among the polygon's vertices, the crossings of its
 edges with the ellipse and the ellipse's own extreme points. No bisection is needed.
 
-All kernels are numba-compiled scalar code, kept in this one module because numba's
-on-disk cache does not notice changes in another module's kernels. Units are whatever the
-caller uses (grid cells and unit speed in the CCBS benchmarks, metres and seconds for
-drones).
+All kernels are numba-compiled scalar code on plain floats and arrays; the search's tables
+built from them live with their concepts (:mod:`planners.conflicts`,
+:mod:`planners.constraints`). Units are whatever the caller uses (grid cells and unit speed
+in the CCBS benchmarks, metres and seconds for drones).
 """
 
 from __future__ import annotations
@@ -341,7 +341,7 @@ def first_conflict(pa, ta, pb, tb, R, H):
     pa, pb: (K, 3) node positions; ta, tb: (K,) node times. Action i goes from node i to
     node i + 1 (a wait when the positions are equal); after its last node an agent is
     parked at its goal forever (action K - 1, of infinite duration)."""
-    return _first_conflict_after(pa, ta, pb, tb, R, H, -INF, -INF)
+    return first_conflict_after(pa, ta, pb, tb, R, H, -INF, -INF)
 
 
 @njit(cache=True)
@@ -370,7 +370,7 @@ def _closest_xy2(pa, i, i1, sa, ea, pb, j, j1, sb, eb, lo, hi):
 
 
 @njit(cache=True)
-def _first_conflict_after(pa, ta, pb, tb, R, H, skip_a, skip_b):
+def first_conflict_after(pa, ta, pb, tb, R, H, skip_a, skip_b):
     """:func:`first_conflict`, not testing actions of a that end by ``skip_a`` or actions
     of b that end by ``skip_b`` (a prefix already known to be free of conflicts).
 
@@ -412,13 +412,6 @@ def _first_conflict_after(pa, ta, pb, tb, R, H, skip_a, skip_b):
             j += 1
 
 
-#: columns of a conflict table row (float64): the pair (a1 < a2), their colliding action
-#: indices, the conflict's time (the earlier action start), its kind (-1 not yet
-#: classified, 0 non-cardinal, 1 semi-cardinal, 2 cardinal) and its cost rise
-C_A1, C_A2, C_I1, C_I2, C_T, C_KIND, C_OVER = range(7)
-N_CONFLICT_FIELDS = 7
-
-
 @njit(cache=True)
 def path_box(pos, off, n, box):
     """Write the bounding box (lo xyz, hi xyz) of rows off .. off + n - 1 of ``pos``."""
@@ -429,165 +422,6 @@ def path_box(pos, off, n, box):
         for d in range(3):
             box[d] = min(box[d], pos[r, d])
             box[3 + d] = max(box[3 + d], pos[r, d])
-
-
-@njit(cache=True)
-def child_conflicts(table, a, old, new, pids, pos, times, offs, lens, boxes, R, H, fresh_kind):
-    """The conflict table of a node whose agent ``a`` changed its path from ``old`` to
-    ``new``, given its parent's ``table`` (rows as in C_A1 .. C_OVER).
-
-    Paths live in one arena: path p is rows offs[p] .. offs[p] + lens[p] - 1 of ``pos``
-    (N, 3) and ``times`` (N,), with bounding box boxes[p]; ``pids[k]`` is agent k's path in
-    the node (already ``new`` for a). R[k], H[k] are the collision extents of the pair
-    (a, k). Rows not involving a are kept as they are. Where the new path repeats the old
-    one up to an action, a's conflicts before it stay (the pair's first conflict is
-    unchanged) and that prefix is not tested again; every other agent's first conflict with
-    the new path is found anew, skipping pairs whose bounding boxes stay apart (paths last
-    forever, so that is exact). New rows (kind ``fresh_kind``) follow the kept ones, by
-    the other agent's index.
-
-    Returns (table, number of kept rows)."""
-    n = pids.shape[0]
-    so, lo_ = offs[old], lens[old]
-    sn, ln = offs[new], lens[new]
-    m = min(lo_, ln)
-    d = 0
-    while d < m:
-        if times[so + d] != times[sn + d]:
-            break
-        if pos[so + d, 0] != pos[sn + d, 0] or pos[so + d, 1] != pos[sn + d, 1]:
-            break
-        if pos[so + d, 2] != pos[sn + d, 2]:
-            break
-        d += 1
-    shared = d - 1  # actions 0 .. shared - 1 are the old path's
-    skip = times[sn + d - 1] if d >= 1 else -INF
-    rows = table.shape[0]
-    # per other agent: the colliding actions of the pair (lower agent first), -1 if none
-    found_lo = np.full(n, -1, dtype=np.int64)
-    found_hi = np.full(n, -1, dtype=np.int64)
-    keep = np.zeros(rows, dtype=np.bool_)
-    n_kept = 0
-    for r in range(rows):
-        a1 = int(table[r, C_A1])
-        a2 = int(table[r, C_A2])
-        mine = table[r, C_I1] if a1 == a else table[r, C_I2]
-        if a1 != a and a2 != a:
-            keep[r] = True
-            n_kept += 1
-        elif mine < shared:  # inside the unchanged prefix: still the pair's first conflict
-            other = a2 if a1 == a else a1
-            found_lo[other] = int(table[r, C_I1])
-            found_hi[other] = int(table[r, C_I2])
-    bn = boxes[new]
-    for k in range(n):
-        if k == a or found_lo[k] >= 0:
-            continue
-        p = pids[k]
-        bk = boxes[p]
-        apart = False
-        for dim in range(3):
-            lim = R[k] if dim < 2 else H[k]
-            if bk[dim] - bn[3 + dim] >= lim or bn[dim] - bk[3 + dim] >= lim:
-                apart = True
-        if apart:
-            continue
-        sk, ek = offs[p], offs[p] + lens[p]
-        if k < a:
-            x, y = _first_conflict_after(
-                pos[sk:ek],
-                times[sk:ek],
-                pos[sn : sn + ln],
-                times[sn : sn + ln],
-                R[k],
-                H[k],
-                -INF,
-                skip,
-            )
-        else:
-            x, y = _first_conflict_after(
-                pos[sn : sn + ln],
-                times[sn : sn + ln],
-                pos[sk:ek],
-                times[sk:ek],
-                R[k],
-                H[k],
-                skip,
-                -INF,
-            )
-        found_lo[k] = x
-        found_hi[k] = y
-    out = np.empty((n_kept + np.count_nonzero(found_lo >= 0), N_CONFLICT_FIELDS))
-    w = 0
-    for r in range(rows):
-        if keep[r]:
-            out[w] = table[r]
-            w += 1
-    for k in range(n):
-        if found_lo[k] < 0:
-            continue
-        a1, a2 = min(a, k), max(a, k)
-        i1, i2 = found_lo[k], found_hi[k]
-        out[w, C_A1] = a1
-        out[w, C_A2] = a2
-        out[w, C_I1] = i1
-        out[w, C_I2] = i2
-        out[w, C_T] = min(times[offs[pids[a1]] + i1], times[offs[pids[a2]] + i2])
-        out[w, C_KIND] = fresh_kind
-        out[w, C_OVER] = 0.0
-        w += 1
-    return out, n_kept
-
-
-@njit(cache=True)
-def choose_conflict(table):
-    """Row of the conflict to split: the highest kind; among cardinal ones the largest
-    cost rise, then the latest; otherwise the latest (the first such row on ties). The
-    table must have a row."""
-    best = 0
-    for r in range(1, table.shape[0]):
-        kr, kb = table[r, C_KIND], table[best, C_KIND]
-        if kr != kb:
-            if kr > kb:
-                best = r
-            continue
-        if kr == 2 and table[r, C_OVER] != table[best, C_OVER]:
-            if table[r, C_OVER] > table[best, C_OVER]:
-                best = r
-            continue
-        if table[r, C_T] > table[best, C_T]:
-            best = r
-    return best
-
-
-@njit(cache=True)
-def greedy_cardinal_bound(table, n_agents):
-    """Sum of cost rises over a greedy matching of the table's cardinal conflicts
-    (largest rise first, then the lower pair): a lower bound on the extra cost below the
-    node, since matched conflicts share no agent."""
-    used = np.zeros(n_agents, dtype=np.bool_)
-    total = 0.0
-    while True:
-        best = -1
-        for r in range(table.shape[0]):
-            if table[r, C_KIND] != 2 or not table[r, C_OVER] > 0.0:
-                continue
-            if used[int(table[r, C_A1])] or used[int(table[r, C_A2])]:
-                continue  # a matched row has both agents used, so it is skipped too
-            if best < 0:
-                best = r
-                continue
-            if table[r, C_OVER] != table[best, C_OVER]:
-                if table[r, C_OVER] > table[best, C_OVER]:
-                    best = r
-                continue
-            if (table[r, C_A1], table[r, C_A2]) < (table[best, C_A1], table[best, C_A2]):
-                best = r
-        if best < 0:
-            return total
-        used[int(table[best, C_A1])] = True
-        used[int(table[best, C_A2])] = True
-        total += table[best, C_OVER]
 
 
 @njit(cache=True)

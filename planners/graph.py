@@ -35,6 +35,7 @@ from functools import cached_property, reduce
 import numpy as np
 
 from planners.geometry import Shape, valid_moves
+from planners.jitcache import njit
 
 MOVES_2D = {
     2: [(0, 1), (1, 0), (-1, 0), (0, -1)],
@@ -190,6 +191,24 @@ class Graph:
         """Length of the move u -> v, None if there is no such move."""
         e = self.edge_index(u, v)
         return float(self.lengths[e]) if e >= 0 else None
+
+
+@njit(cache=True)
+def find_edge(indptr, targets, u, v):
+    """CSR index of the move u -> v (``targets`` sorted within each vertex's row), -1 if
+    the graph has no such move; the compiled twin of :meth:`Graph.edge_index`."""
+    lo = indptr[u]
+    hi = indptr[u + 1]
+    end = hi
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if targets[mid] < v:
+            lo = mid + 1
+        else:
+            hi = mid
+    if lo < end and targets[lo] == v:
+        return lo
+    return -1
 
 
 def _csr(n: int, src: np.ndarray, dst: np.ndarray, length: np.ndarray):

@@ -32,39 +32,23 @@ from __future__ import annotations
 import heapq
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from planners.constraints import (
+    _NO_CONSTRAINTS,  # noqa: F401  (the old name, still imported by callers)
+    N_FIELDS,  # noqa: F401
+    NO_CONSTRAINTS,  # noqa: F401
+    Constraint,
+    constraint_array,
+)
 from planners.geometry import EPS
-from planners.graph import Graph
+from planners.graph import Graph, find_edge
 from planners.jitcache import njit
 
 INF = math.inf
-
-
-class Constraint(NamedTuple):
-    """A CCBS constraint on ``agent``: move u -> v (vertex v when u == v) over [t1, t2).
-
-    ``e`` is the move's index in the graph's CSR arrays when the caller knows it (-1: look
-    it up)."""
-
-    agent: int
-    u: int
-    v: int
-    t1: float
-    t2: float
-    positive: bool = False
-    e: int = -1
-    #: a *stay constraint* (u == v): no visit to u that arrives before t1 and is still
-    #: there at t2 (the agent may come at t1 or later, or leave before t2)
-    stay: bool = False
-
-    def as_positive(self) -> Constraint:
-        """The same constraint made positive (the agent must make that move)."""
-        return self._replace(positive=True)
 
 
 @dataclass
@@ -118,18 +102,6 @@ class Workspace:
         #: best node per search state (vertex, safe interval, landmarks met); all -1
         #: between searches (the kernel clears what it touched)
         self.best = np.full(graph.n_vertices, -1, dtype=np.int64)
-
-
-#: columns of a constraint array: one row per Constraint, fields in its order
-N_FIELDS = len(Constraint._fields)
-_NO_CONSTRAINTS = np.zeros((0, N_FIELDS))
-
-
-def constraint_array(constraints) -> np.ndarray:
-    """Constraints as the (m, 7) float array the kernel reads (rows in field order)."""
-    if len(constraints) == 0:
-        return _NO_CONSTRAINTS
-    return np.array(constraints, dtype=float).reshape(-1, N_FIELDS)
 
 
 def sipp(
@@ -188,23 +160,6 @@ def sipp(
 
 
 _OK, _NO_PATH, _BAD_FINAL, _OVERLAP, _BAD_STAY = 0, 1, 2, 3, 4
-
-
-@njit(cache=True)
-def _find_edge(indptr, targets, u, v):
-    """CSR index of the move u -> v (targets sorted per row), -1 if there is none."""
-    lo = indptr[u]
-    hi = indptr[u + 1]
-    end = hi
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if targets[mid] < v:
-            lo = mid + 1
-        else:
-            hi = mid
-    if lo < end and targets[lo] == v:
-        return lo
-    return -1
 
 
 @njit(cache=True)
@@ -414,7 +369,7 @@ def _sipp_array(C, indptr, targets, lengths, inv_speed, h_goal, start, goal,
         else:
             e = int(C[r, 6])
             if e < 0:
-                e = _find_edge(indptr, targets, u, v)
+                e = find_edge(indptr, targets, u, v)
             if e >= 0:  # a constraint on a move the graph does not have forbids nothing
                 ek[ne] = e
                 et1[ne] = C[r, 3]
@@ -456,7 +411,7 @@ def _sipp_array(C, indptr, targets, lengths, inv_speed, h_goal, start, goal,
             if not placed:
                 e = int(C[r, 6])
                 if e < 0:
-                    e = _find_edge(indptr, targets, u, v)
+                    e = find_edge(indptr, targets, u, v)
                 if e < 0:
                     return _NO_PATH, -1, -1, False, no, nof, INF, 0, best
                 lm_u[n_lm] = u

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +12,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import planners
-from planners import CCBSConfig, Grid, Shape, ccbs, validate
+from planners import CCBSConfig, Grid, Shape, solve, validate
+from planners.constraints import add_landmark
 from planners.sipp import Constraint, constraint_array
 from tests.conftest import CCBS_DATA
 
@@ -56,7 +56,7 @@ def test_sum_of_costs_equals_reference(row, ccbs_data):
     world = _world(row["set"])
     tasks = planners.load_task(ccbs_data / row["set"] / row["task"], int(row["n_agents"]))
     k = int(row["connectedness"]) if row["connectedness"] else 2
-    res = ccbs(world, [t.start for t in tasks], [t.goal for t in tasks], connectedness=k)
+    res = solve(world, [t.start for t in tasks], [t.goal for t in tasks], connectedness=k)
     assert res.solved, res.status
     ref = float(row["soc"])
     assert abs(res.sum_of_costs - ref) <= max(1e-6, 1e-9 * ref)
@@ -76,7 +76,7 @@ def test_same_move_landmarks_keep_the_optimum(ccbs_data):
     the search lost the optimum here (2767.6229 instead of the reference's 2767.5130)."""
     world = _world("roadmap-dense")
     tasks = planners.load_task(ccbs_data / "roadmap-dense" / "task-1.xml", 20)
-    res = ccbs(world, [t.start for t in tasks], [t.goal for t in tasks])
+    res = solve(world, [t.start for t in tasks], [t.goal for t in tasks])
     assert res.solved, res.status
     assert res.sum_of_costs == pytest.approx(2767.5130073061127, abs=1e-6)
     assert validate(res.plan, world).ok
@@ -89,17 +89,16 @@ def test_sipp_ties_do_not_depend_on_rounding(ccbs_data):
     grid tie as they should."""
     tasks = planners.load_task(ccbs_data / "empty-16-16" / "task-1.xml", 20)
     cfg = CCBSConfig(False, False, 0)
-    res = ccbs(_world("empty-16-16"), [t.start for t in tasks], [t.goal for t in tasks],
+    res = solve(_world("empty-16-16"), [t.start for t in tasks], [t.goal for t in tasks],
                connectedness=3, config=cfg)  # fmt: skip
     assert res.solved and res.sum_of_costs == pytest.approx(155.04371861307982, abs=1e-6)
     assert res.stats.hl_expanded <= 421
 
 
 def test_landmarks_are_added_only_where_the_ordered_search_is_exact():
-    mod = sys.modules["planners.ccbs"]
 
     def add(cons, new):
-        out = mod._add_landmark(constraint_array(cons), constraint_array((new,))[0])
+        out = add_landmark(constraint_array(cons), constraint_array((new,))[0])
         return tuple(Constraint(int(r[0]), int(r[1]), int(r[2]), r[3], r[4], bool(r[5]))
                      for r in out)  # fmt: skip
 
@@ -122,7 +121,7 @@ def _counterexample(data: Path, branching: str, ds: bool):
     tasks = planners.load_task(d / "ce_task_paper.xml")
     ref = planners.load_config(d / "ce_config_paper.xml", strict=False)
     cfg = planners.config_from_reference(ref, branching=branching, use_disjoint_splitting=ds)
-    res = ccbs(
+    res = solve(
         roadmap,
         [t.start for t in tasks],
         [t.goal for t in tasks],
@@ -170,7 +169,7 @@ def test_every_returned_plan_is_valid(problem, branching):
     if len(starts) < 2:
         return
     try:
-        res = ccbs(
+        res = solve(
             grid,
             starts,
             goals,
@@ -196,7 +195,7 @@ def test_both_sound_branching_rules_find_the_same_optimum(problem, ds):
     for branching in ("stay", "delta"):
         cfg = CCBSConfig(branching=branching, use_disjoint_splitting=ds, time_limit=5.0)
         try:
-            res = ccbs(grid, starts, goals, connectedness=k, config=cfg)
+            res = solve(grid, starts, goals, connectedness=k, config=cfg)
         except ValueError as e:
             assert "unreachable" in str(e)
             return
@@ -210,8 +209,8 @@ def test_results_are_deterministic():
     grid = Grid(np.zeros((8, 8), dtype=bool))
     starts = [(0, 0), (7, 7), (0, 7), (7, 0), (3, 0)]
     goals = [(7, 7), (0, 0), (7, 0), (0, 7), (3, 7)]
-    a = ccbs(grid, starts, goals, connectedness=3)
-    b = ccbs(grid, starts, goals, connectedness=3)
+    a = solve(grid, starts, goals, connectedness=3)
+    b = solve(grid, starts, goals, connectedness=3)
     assert a.solved and b.solved
     assert a.plan == b.plan
     assert a.stats.hl_expanded == b.stats.hl_expanded
@@ -222,7 +221,7 @@ def test_plain_ccbs_and_enhanced_ccbs_agree():
     starts = [(0, 0), (5, 5), (0, 5), (5, 0)]
     goals = [(5, 5), (0, 0), (5, 0), (0, 5)]
     costs = {
-        cfg: ccbs(grid, starts, goals, connectedness=3, config=CCBSConfig(*cfg)).sum_of_costs
+        cfg: solve(grid, starts, goals, connectedness=3, config=CCBSConfig(*cfg)).sum_of_costs
         for cfg in [(False, False, 0), (True, False, 0), (True, True, 2), (True, True, 1)]
     }
     assert max(costs.values()) - min(costs.values()) < 1e-6, costs
@@ -249,13 +248,13 @@ def _min_vertical_gap_when_overlapping(plan, r_sum: float) -> float:
 def test_3d_drones_pass_above_each_other_only_with_the_cylinder_height():
     # height 0.5 m: one level (0.5 m) apart is enough, so one drone climbs one level
     grid, starts, goals, shape = _stacked_crossing(0.5)
-    res = ccbs(grid, starts, goals, shapes=shape, speed=0.5, connectedness=2)
+    res = solve(grid, starts, goals, shapes=shape, speed=0.5, connectedness=2)
     assert res.solved and validate(res.plan, grid).ok
     gap = _min_vertical_gap_when_overlapping(res.plan, 0.4)
     assert 0.5 - 1e-6 <= gap < 1.0 - 1e-6
     # height 0.75 m: one level is not enough; the drones must be two levels apart
     grid, starts, goals, shape = _stacked_crossing(0.75)
-    res2 = ccbs(grid, starts, goals, shapes=shape, speed=0.5, connectedness=2)
+    res2 = solve(grid, starts, goals, shapes=shape, speed=0.5, connectedness=2)
     assert res2.solved and validate(res2.plan, grid).ok
     assert _min_vertical_gap_when_overlapping(res2.plan, 0.4) >= 0.75 - 1e-6
     assert res2.sum_of_costs > res.sum_of_costs
@@ -268,7 +267,7 @@ def test_3d_connectedness_26_and_per_agent_shapes():
     starts = [(0, 0, 0), (3, 3, 0), (0, 3, 2)]
     goals = [(3, 3, 0), (0, 0, 0), (3, 0, 2)]
     shapes = [Shape(0.15, 0.4), Shape(0.2, 0.5), Shape(0.1, 0.3)]
-    res = ccbs(grid, starts, goals, shapes=shapes, speed=[0.5, 0.4, 0.6], connectedness=3)
+    res = solve(grid, starts, goals, shapes=shapes, speed=[0.5, 0.4, 0.6], connectedness=3)
     assert res.solved
     assert validate(res.plan, grid).ok
     assert res.plan.shapes == tuple(shapes)
@@ -280,7 +279,7 @@ def test_time_limit_returns_with_statistics(ccbs_data):
     tasks = planners.load_task(ccbs_data / "empty-16-16" / "task-1.xml", 28)
     cfg = CCBSConfig(use_cardinal=False, use_disjoint_splitting=False, hlh_type=0,
                      time_limit=0.5)  # fmt: skip
-    res = ccbs(world, [t.start for t in tasks], [t.goal for t in tasks], connectedness=2,
+    res = solve(world, [t.start for t in tasks], [t.goal for t in tasks], connectedness=2,
                config=cfg)  # fmt: skip
     assert res.status == "time_limit" and not res.solved and res.plan is None
     assert res.stats.hl_expanded > 0 and 0.4 < res.stats.runtime_s < 2.0
@@ -290,7 +289,7 @@ def test_node_limit():
     grid = Grid(np.zeros((6, 6), dtype=bool))
     starts = [(0, 0), (5, 5), (0, 5), (5, 0)]
     goals = [(5, 5), (0, 0), (5, 0), (0, 5)]
-    res = ccbs(grid, starts, goals, connectedness=2, config=CCBSConfig(node_limit=1))
+    res = solve(grid, starts, goals, connectedness=2, config=CCBSConfig(node_limit=1))
     assert res.status in ("node_limit", "solved")
     assert res.stats.hl_expanded <= 1
 
@@ -298,7 +297,7 @@ def test_node_limit():
 def test_infeasible_is_reported():
     # a 1 x 3 corridor: two agents must swap: impossible
     grid = Grid(np.zeros((1, 3), dtype=bool))
-    res = ccbs(grid, [(0, 0), (0, 2)], [(0, 2), (0, 0)],
+    res = solve(grid, [(0, 0), (0, 2)], [(0, 2), (0, 0)],
                config=CCBSConfig(time_limit=5.0, node_limit=2000))  # fmt: skip
     assert not res.solved and res.status in ("infeasible", "node_limit", "time_limit")
 
@@ -318,7 +317,7 @@ def test_bad_input_names_the_agent(starts, goals, message):
     occ[1, 1] = True
     occ[0, 1] = occ[1, 2] = True  # (0, 2) is walled in
     with pytest.raises(ValueError, match=message):
-        ccbs(Grid(occ), starts, goals)
+        solve(Grid(occ), starts, goals)
 
 
 def test_bad_sizes_and_speeds():
@@ -328,7 +327,7 @@ def test_bad_sizes_and_speeds():
     with pytest.raises(ValueError, match="height"):
         Shape(0.2, -1.0)
     with pytest.raises(ValueError, match="speed"):
-        ccbs(grid, [(0, 0)], [(2, 2)], speed=0.0)
+        solve(grid, [(0, 0)], [(2, 2)], speed=0.0)
     with pytest.raises(ValueError, match="gamma"):
         CCBSConfig(gamma=1.0)
 
@@ -356,7 +355,7 @@ def test_every_returned_3d_plan_is_valid(problem):
     if len(starts) < 2:
         return
     try:
-        res = ccbs(grid, starts, goals, shapes=shape, speed=0.5, connectedness=k,
+        res = solve(grid, starts, goals, shapes=shape, speed=0.5, connectedness=k,
                    config=CCBSConfig(time_limit=5.0))  # fmt: skip
     except ValueError as e:
         assert "unreachable" in str(e) or "share" in str(e)
@@ -364,3 +363,35 @@ def test_every_returned_3d_plan_is_valid(problem):
     if res.solved:
         report = validate(res.plan, grid)
         assert report.ok, report.first.message
+
+
+# -------------------------------------------------------------------- layout and names
+def test_public_names_never_shadow_modules():
+    import importlib
+    import types
+
+    import planners.ccbs as m
+
+    assert isinstance(m, types.ModuleType) and m.__name__ == "planners.ccbs"
+    for name in dir(planners):
+        try:
+            importlib.import_module(f"planners.{name}")
+        except ImportError:
+            continue
+        assert isinstance(getattr(planners, name), types.ModuleType), name
+
+
+def test_the_old_entry_point_still_works_with_a_deprecation_warning():
+    grid = Grid(np.zeros((2, 3), dtype=bool))
+    with pytest.warns(DeprecationWarning, match="planners.solve"):
+        res = planners.ccbs.ccbs(grid, [(0, 0), (0, 2)], [(0, 2), (0, 0)])
+    assert res.solved
+
+
+def test_modes_are_int_enums():
+    cfg = CCBSConfig(hlh_type=1, branching="delta")
+    assert cfg.hlh_type is planners.Heuristic.LP and cfg.branching is planners.Branching.DELTA
+    assert CCBSConfig(branching="stay") == CCBSConfig()
+    assert planners.ConflictKind.CARDINAL == 2
+    with pytest.raises(ValueError, match="branching"):
+        CCBSConfig(branching="sideways")

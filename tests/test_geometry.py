@@ -179,7 +179,8 @@ def _brute_table(paths, R, H):
 @given(_fleet_change(), st.floats(0.3, 0.8))
 def test_child_conflicts_match_testing_every_pair(case, R):
     """A child's conflict table, built from its parent's, equals testing every pair anew."""
-    from planners.geometry import child_conflicts, path_box
+    from planners.conflicts import child_conflicts
+    from planners.geometry import path_box
 
     paths, a, new = case
     n = len(paths)
@@ -228,7 +229,7 @@ def test_child_conflicts_match_testing_every_pair(case, R):
     )
 )
 def test_choice_and_greedy_bound_match_their_definitions(rows):
-    from planners.geometry import choose_conflict, greedy_cardinal_bound
+    from planners.conflicts import choose_conflict, greedy_cardinal_bound
 
     table = np.array([(a, a + d, 0, 0, t, k, o) for a, d, k, o, t in rows], dtype=float)
     kinds = table[:, 5]

@@ -172,7 +172,7 @@ PINNED = {
 @pytest.mark.parametrize("case", list(_instances()), ids=lambda c: c[0])
 def test_outputs_are_pinned(case):
     name, world, starts, goals, kw = case
-    res = planners.ccbs(world, starts, goals, **kw)
+    res = planners.solve(world, starts, goals, **kw)
     h = hashlib.sha256()
     for w in res.plan.waypoints:
         h.update(np.ascontiguousarray(w, dtype=float).tobytes())

@@ -20,7 +20,7 @@ from mapf_envs.scenarios import (
 )
 from planners.ccbs import CCBSConfig
 from planners.geometry import Shape
-from planners.validate import validate
+from planners.validator import validate
 
 DATA = Path(__file__).parent / "data"
 

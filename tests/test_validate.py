@@ -17,7 +17,7 @@ from planners.formats import load_log, load_map
 from planners.geometry import Shape
 from planners.graph import Grid, Roadmap, build_graph, grid_moves
 from planners.plan import Plan
-from planners.validate import validate
+from planners.validator import validate
 
 S = Shape(0.25, 0.5)  # two of them: R = 0.5 m, H = 0.5 m
 CCBS = Path(__file__).resolve().parents[2] / "shared" / "data" / "ccbs"
@@ -295,13 +295,13 @@ def test_100_agents_100_waypoints_is_fast() -> None:
 
 
 def test_validator_does_not_use_the_planners_geometry() -> None:
-    # the package re-exports the function validate, so fetch the module itself
-    validate_module = importlib.import_module("planners.validate")
+    validate_module = importlib.import_module("planners.validator")
     tree = ast.parse(Path(validate_module.__file__).read_text())
     imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module} | {
         a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names
     }
-    assert not any("geometry" in m or "ccbs" in m or "sipp" in m for m in imported)
+    banned = ("geometry", "ccbs", "sipp", "conflicts", "constraints")
+    assert not any(b in m for m in imported for b in banned)
 
 
 # ============================================================== properties vs sampling

@@ -1,0 +1,228 @@
+"""CCBS constraints on one agent and the branching rules that make them from a conflict.
+
+Constraints (all for one agent, times in seconds), as :class:`Constraint` records or as
+rows of a constraint array (float64, columns in the record's field order), which is what
+SIPP (:mod:`planners.sipp`) reads:
+
+* a *move constraint* ``(u, v, t1, t2)``: the agent must not start the move u -> v at a
+  time in [t1, t2);
+* a *vertex constraint* ``(v, v, t1, t2)``: the agent must not be at v during [t1, t2);
+* a *stay constraint* ``(v, v, t1, t2, stay=True)``: no visit to v may arrive before t1
+  and still be there at t2;
+* a *positive constraint* (landmark, from disjoint splitting) ``(u, v, t1, t2)``: the agent
+  must start the move u -> v at some time in [t1, t2];
+* a *final-arrival bound* ``(g, g, t1, inf, positive=True)`` on the goal g: the agent's
+  last arrival at its goal is at t1 or later.
+
+:class:`Branching` names the rules that split a conflict between a wait and a move (see
+:class:`planners.ccbs.CCBSConfig`); move-move conflicts use the exact unsafe interval under
+every rule.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import IntEnum
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+
+from planners.geometry import EPS, INF
+from planners.graph import find_edge
+from planners.jitcache import njit
+
+if TYPE_CHECKING:
+    from planners.sipp import Path
+
+
+class Branching(IntEnum):
+    """How a conflict between a wait and a move is split (the kernels' ``mode`` codes)."""
+
+    #: the mover keeps the reference's constraint, the waiter gets a stay constraint (sound)
+    STAY = 0
+    #: delta-BR of Combrink, Roselli and Fabian (2025) (sound)
+    DELTA = 1
+    #: the reference implementation's rule, which can prune optimal solutions
+    REFERENCE = 2
+
+    @classmethod
+    def parse(cls, value: str | int | Branching) -> Branching:
+        """The rule named ``value`` ("stay", "delta", "reference", or a member / its code);
+        ValueError naming the choices otherwise."""
+        if isinstance(value, str):
+            try:
+                return cls[value.upper()]
+            except KeyError:
+                pass
+        elif isinstance(value, int) and not isinstance(value, bool):
+            try:
+                return cls(value)
+            except ValueError:
+                pass
+        raise ValueError(f"branching must be 'stay', 'delta' or 'reference', got {value!r}")
+
+    @property
+    def sound(self) -> bool:
+        """Whether the rule keeps every solution in one child (optimal search)."""
+        return self is not Branching.REFERENCE
+
+
+class Constraint(NamedTuple):
+    """A CCBS constraint on ``agent``: move u -> v (vertex v when u == v) over [t1, t2).
+
+    ``e`` is the move's index in the graph's CSR arrays when the caller knows it (-1: look
+    it up)."""
+
+    agent: int
+    u: int
+    v: int
+    t1: float
+    t2: float
+    positive: bool = False
+    e: int = -1
+    #: a *stay constraint* (u == v): no visit to u that arrives before t1 and is still
+    #: there at t2 (the agent may come at t1 or later, or leave before t2)
+    stay: bool = False
+
+
+#: columns of a constraint array: one row per Constraint, fields in its order
+N_FIELDS = len(Constraint._fields)
+NO_CONSTRAINTS = np.zeros((0, N_FIELDS))
+
+
+def constraint_array(constraints) -> np.ndarray:
+    """Constraints as the (m, 8) float array the kernel reads (rows in field order)."""
+    if len(constraints) == 0:
+        return NO_CONSTRAINTS
+    return np.array(constraints, dtype=float).reshape(-1, N_FIELDS)
+
+
+#: the old name of NO_CONSTRAINTS
+_NO_CONSTRAINTS = NO_CONSTRAINTS
+
+
+#: columns of a constraint array (the fields of Constraint, in order)
+AGENT, U, V, T1, T2, POSITIVE, E, STAY = range(N_FIELDS)
+
+
+@njit(cache=True)
+def _put(out, r, agent, u, v, t1, t2, positive, e, stay):
+    """Write row r of a constraint array (fields in Constraint's order)."""
+    out[r, 0] = agent
+    out[r, 1] = u
+    out[r, 2] = v
+    out[r, 3] = t1
+    out[r, 4] = t2
+    out[r, 5] = positive
+    out[r, 6] = e
+    out[r, 7] = stay
+
+
+@njit(cache=True)
+def _one(agent, u, v, t1, t2, positive, e, stay):
+    """A constraint array of one row."""
+    out = np.empty((1, 8))
+    _put(out, 0, agent, u, v, t1, t2, positive, e, stay)
+    return out
+
+
+@njit(cache=True)
+def _side_rows(me, vm, tm, i_me, vo, to, i_other, end_me, cs, ce, mode, gamma, indptr, targets):
+    """Constraint rows (one per row, fields in Constraint's order) for agent ``me``'s side
+    of a conflict between its action i_me and the other agent's action i_other; see
+    :class:`CCBSConfig` for the rules."""
+    km, ko = vm.shape[0], vo.shape[0]
+    s_me = tm[i_me]
+    u = vm[i_me]
+    v = vm[min(i_me + 1, km - 1)]
+    me_waits = u == v
+    ot_waits = vo[i_other] == vo[min(i_other + 1, ko - 1)]
+    e = -1 if me_waits else find_edge(indptr, targets, u, v)
+    if mode == 2 or me_waits == ot_waits:
+        return _one(me, u, v, s_me, end_me, 0.0, e, 0.0)
+    if me_waits:
+        w_start, w_end = s_me, (INF if i_me == km - 1 else tm[i_me + 1])
+    else:
+        w_start, w_end = to[i_other], (INF if i_other == ko - 1 else to[i_other + 1])
+    if mode == 0:
+        # the mover keeps the reference's constraint (no start while it would still hit the
+        # wait as it is); the waiter may not arrive before the mover has passed and still be
+        # there when its wait now ends (for a parked waiter: its final arrival comes after
+        # the mover has passed). Every plan breaking both collides.
+        if me_waits:
+            return _one(me, u, u, ce, w_end, 0.0, -1.0, 1.0)
+        return _one(me, u, v, s_me, end_me, 0.0, e, 0.0)
+    if w_end == INF and w_start <= cs - EPS:
+        # the waiter is parked at its goal since before the mover comes by: either it stays
+        # parked from cs on (then the move collides for every later start: forbid it from
+        # now on) or its final arrival is at cs or later
+        if me_waits:
+            return _one(me, u, u, cs, INF, 1.0, -1.0, 0.0)
+        return _one(me, u, v, s_me, INF, 0.0, e, 0.0)
+    delta = min(gamma * (ce - cs), w_end - cs)
+    if not me_waits:
+        return _one(me, u, v, s_me, s_me + delta, 0.0, e, 0.0)
+    a, b = indptr[u], indptr[u + 1]
+    out = np.empty((1 + b - a, 8))
+    _put(out, 0, me, u, u, cs + delta, ce, 0.0, -1.0, 0.0)
+    for k in range(a, b):
+        _put(out, 1 + k - a, me, u, targets[k], cs + delta, ce, 0.0, k, 0.0)
+    return out
+
+
+@njit(cache=True)
+def negative_rows(a1, v1, t1, i1, a2, v2, t2, i2, geo, mode, gamma, ip1, tg1, ip2, tg2):
+    """Both sides' negative constraints of a conflict of agents a1 < a2 at actions i1, i2
+    (paths as vertices and times); ``geo`` is the pair's conflict_geometry."""
+    end1, end2, cs, ce = geo
+    if math.isnan(end1) or math.isnan(end2):
+        raise AssertionError("a conflict between actions that do not collide")
+    rows1 = _side_rows(a1, v1, t1, i1, v2, t2, i2, end1, cs, ce, mode, gamma, ip1, tg1)
+    rows2 = _side_rows(a2, v2, t2, i2, v1, t1, i1, end2, cs, ce, mode, gamma, ip2, tg2)
+    return rows1, rows2
+
+
+def as_positive(row: np.ndarray) -> np.ndarray:
+    """A constraint row made positive (the agent must make that move)."""
+    out = row.copy()
+    out[POSITIVE] = 1.0
+    return out
+
+
+def add_landmark(arr: np.ndarray, new: np.ndarray) -> np.ndarray:
+    """An agent's constraint array with the positive row ``new`` added where that keeps
+    its landmarks exact for SIPP, which meets them one after another in window order
+    (``arr`` itself when ``new`` is left out or implied).
+
+    Each positive constraint only asks for *some* start of its move inside its window, so
+    two positives on the same move with nested windows are met by one move: the outer one
+    is implied by the inner and dropped. Two positives whose windows overlap otherwise
+    could be met in either order, or by one move, which the ordered search does not see;
+    then ``new`` is left out. Leaving out a disjoint-splitting positive keeps the split
+    sound (the child only loses pruning), so the search stays optimal."""
+    t1, t2 = new[T1], new[T2]
+    overlapping = np.flatnonzero(
+        (arr[:, POSITIVE] != 0.0)
+        & (arr[:, U] != arr[:, V])
+        & (np.maximum(arr[:, T1], t1) <= np.minimum(arr[:, T2], t2) + EPS)
+    )
+    if len(overlapping) == 0:
+        return np.concatenate((arr, new[None]))
+    if len(overlapping) == 1:
+        i = int(overlapping[0])
+        old = arr[i]
+        if old[U] == new[U] and old[V] == new[V]:
+            if t1 - EPS <= old[T1] and old[T2] <= t2 + EPS:
+                return arr  # old is inside new: new adds nothing
+            if old[T1] - EPS <= t1 and t2 <= old[T2] + EPS:
+                # new is inside old: old is implied
+                return np.concatenate((arr[:i], arr[i + 1 :], new[None]))
+    return arr
+
+
+def satisfies(path: Path, positive: np.ndarray) -> bool:
+    """Whether the path starts the positive constraint's move inside its window."""
+    v, t = path.vertices, path.times
+    # waits are explicit nodes, so a move departs at its node's time
+    dep = t[:-1][(v[:-1] == positive[U]) & (v[1:] == positive[V])]
+    return bool(np.any((positive[T1] - EPS <= dep) & (dep < positive[T2])))

@@ -1,0 +1,215 @@
+"""What every file format shares: the error type, the task record, XML parsing with line
+numbers, number printing and the check of tasks against a world."""
+
+from __future__ import annotations
+
+import math
+import re
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import defusedxml
+import defusedxml.ElementTree as DET
+import numpy as np
+
+from planners.graph import Grid, Roadmap
+
+PathLike = str | Path
+
+
+Cell = tuple[int, ...]
+
+
+class FormatError(ValueError):
+    """A file (or record) does not follow its format; the message says where and why."""
+
+
+@dataclass(frozen=True)
+class AgentTask:
+    """One agent's task: ``start`` and ``goal`` are grid cell indices ``(i, j[, k])`` or
+    roadmap vertex ids (int)."""
+
+    start: Cell | int
+    goal: Cell | int
+
+
+class _LineTreeBuilder(ET.TreeBuilder):
+    """A tree builder that remembers the line of every element's start tag."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.parser: DET.DefusedXMLParser | None = None
+        self.lines: dict[int, int] = {}
+
+    def start(self, tag, attrs):  # type: ignore[override]
+        elem = super().start(tag, attrs)
+        if self.parser is not None:
+            self.lines[id(elem)] = self.parser.parser.CurrentLineNumber
+        return elem
+
+
+@dataclass
+class _Doc:
+    path: str
+    root: ET.Element
+    lines: dict[int, int]
+
+    def at(self, elem: ET.Element | None) -> str:
+        """``file:line`` of an element (``file`` when unknown)."""
+        line = self.lines.get(id(elem)) if elem is not None else None
+        return f"{self.path}:{line}" if line else self.path
+
+
+def _parse_xml(path: PathLike) -> _Doc:
+    name = str(path)
+    builder = _LineTreeBuilder()
+    parser = DET.DefusedXMLParser(target=builder)
+    builder.parser = parser
+    try:
+        with open(path, "rb") as fh:
+            tree = DET.parse(fh, parser=parser)
+    except OSError as err:
+        raise FormatError(f"{name}: cannot read the file: {err.strerror or err}") from err
+    except ET.ParseError as err:
+        line, col = getattr(err, "position", (0, 0))
+        raise FormatError(f"{name}:{line}:{col}: invalid XML: {err}") from err
+    except defusedxml.DefusedXmlException as err:
+        raise FormatError(
+            f"{name}: refused XML (DTDs, entities and external references are not allowed): {err}"
+        ) from err
+    root = tree.getroot() if hasattr(tree, "getroot") else tree
+    return _Doc(name, root, builder.lines)
+
+
+def _local(tag: str) -> str:
+    """Tag without its namespace."""
+    return tag.rsplit("}", 1)[-1] if isinstance(tag, str) else ""
+
+
+def _children(elem: ET.Element, name: str) -> list[ET.Element]:
+    return [c for c in elem if _local(c.tag) == name]
+
+
+def _child(doc: _Doc, elem: ET.Element, name: str) -> ET.Element:
+    found = _children(elem, name)
+    if not found:
+        raise FormatError(f"{doc.at(elem)}: <{_local(elem.tag)}> has no <{name}> element")
+    if len(found) > 1:
+        raise FormatError(
+            f"{doc.at(found[1])}: <{_local(elem.tag)}> has {len(found)} <{name}> "
+            f"elements, expected one"
+        )
+    return found[0]
+
+
+def _int_text(doc: _Doc, elem: ET.Element, name: str, minimum: int | None = None) -> int:
+    el = _child(doc, elem, name)
+    text = (el.text or "").strip()
+    if not re.fullmatch(r"[+-]?\d+", text):
+        raise FormatError(f"{doc.at(el)}: <{name}> must be an integer, got {text!r}")
+    value = int(text)
+    if minimum is not None and value < minimum:
+        raise FormatError(f"{doc.at(el)}: <{name}> must be >= {minimum}, got {value}")
+    return value
+
+
+def _parse_int(text: str | None) -> int | None:
+    if text is None or not re.fullmatch(r"\s*[+-]?\d+\s*", text):
+        return None
+    return int(text)
+
+
+def _parse_float(text: str | None) -> float | None:
+    if text is None:
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        return None
+    return value if math.isfinite(value) else None
+
+
+def _num17(v: float) -> str:
+    """A number as the reference prints it: 17 significant digits."""
+    return format(float(v), ".17g")
+
+
+def _pt(p: Sequence[float]) -> str:
+    """A point for messages: ``(0.5, 0, 1)``."""
+    return "(" + ", ".join(f"{float(v):.9g}" for v in p) + ")"
+
+
+def _num_short(v: float) -> str:
+    """The shortest text that reads back to the same float (integers without '.0')."""
+    v = float(v)
+    if v.is_integer() and abs(v) < 1e15:
+        return str(int(v))
+    return repr(v)
+
+
+def _write_xml(path: PathLike, root: ET.Element, space: str) -> None:
+    """Pretty-print like the reference: ``<?xml version="1.0" ?>`` and ``<tag/>``."""
+    ET.indent(root, space=space)
+    text = ET.tostring(root, encoding="unicode").replace(" />", "/>")
+    Path(path).write_text('<?xml version="1.0" ?>\n' + text + "\n", encoding="utf-8")
+
+
+def _make_grid(name: str, occ: np.ndarray, cell_size: float, origin: Sequence[float]) -> Grid:
+    if not (cell_size > 0.0 and math.isfinite(cell_size)):
+        raise FormatError(f"{name}: cell_size must be a finite number > 0 m, got {cell_size}")
+    if len(tuple(origin)) != 3:
+        raise FormatError(f"{name}: origin must have 3 components (m), got {tuple(origin)}")
+    return Grid(occ, cell_size=float(cell_size), origin=tuple(origin), name=Path(name).stem)
+
+
+def check_task(world: Grid | Roadmap, tasks: Sequence[AgentTask], source: str = "task") -> None:
+    """Raise :class:`FormatError` when a start or goal is off the grid (or not a roadmap
+    vertex), on an obstacle, or shared by two agents. ``source`` names the file in messages."""
+    starts: dict[object, int] = {}
+    goals: dict[object, int] = {}
+    for n, t in enumerate(tasks):
+        for what, v, seen in (("start", t.start, starts), ("goal", t.goal, goals)):
+            if isinstance(world, Roadmap):
+                if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                    raise FormatError(
+                        f"{source}: agent {n}: {what} {v!r} must be a roadmap vertex id"
+                    )
+                key: object = int(v)
+                if not 0 <= int(v) < len(world.coords):
+                    raise FormatError(
+                        f"{source}: agent {n}: {what} vertex {v} does not exist "
+                        f"(the roadmap has {len(world.coords)} vertices)"
+                    )
+            else:
+                if isinstance(v, (int, np.integer)):
+                    raise FormatError(
+                        f"{source}: agent {n}: {what} {v!r} must be a cell index "
+                        f"with {world.ndim} components"
+                    )
+                cell = tuple(int(c) for c in v)
+                key = cell
+                if len(cell) != world.ndim:
+                    raise FormatError(
+                        f"{source}: agent {n}: {what} {cell} must have {world.ndim} components"
+                    )
+                if not world.contains(cell):
+                    raise FormatError(
+                        f"{source}: agent {n}: {what} {cell} is off the grid (shape {world.shape})"
+                    )
+                if world.occupied[cell]:
+                    raise FormatError(f"{source}: agent {n}: {what} {cell} is on an obstacle")
+            if key in seen:
+                raise FormatError(f"{source}: agents {seen[key]} and {n} share the {what} {v}")
+            seen[key] = n
+
+
+def _read_lines(path: PathLike) -> list[str]:
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as err:
+        raise FormatError(f"{path}: cannot read the file: {err.strerror or err}") from err
+    except UnicodeDecodeError as err:
+        raise FormatError(f"{path}: not a UTF-8 text file: {err}") from err
+    return [line.rstrip("\r") for line in text.split("\n")]
