@@ -226,6 +226,10 @@ class _Node:
     #: rows from here on are new conflicts not yet classified (cardinal mode classifies
     #: them when the node is first popped, so nodes never reached cost no re-planning)
     n_settled: int = 0
+    #: bounded-suboptimal search: the sum of the agents' lower bounds (s), and whether
+    #: the node has left OPEN
+    lb: float = 0.0
+    closed: bool = False
 
 
 class _PathArena:
@@ -299,6 +303,11 @@ class CCBS:
         self.stats.ll_expanded += path.expanded
         path.pos = self.p.graphs[agent].coords[path.vertices]
         return path
+
+    def _replan(self, node: _Node, agent: int, constraints: np.ndarray) -> Path:
+        """The agent's path in a child of ``node`` under its new constraints (optimal
+        here; bounded-suboptimal searches choose among near-optimal ones)."""
+        return self._plan(agent, constraints)
 
     # ------------------------------------------------------------- conflicts
     def _root_table(self, paths: list[Path]) -> np.ndarray:
@@ -512,7 +521,7 @@ class CCBS:
                 _, arr, path = cached  # re-planned while classifying the conflict here
             else:
                 arr = np.concatenate((base, neg[side]))
-                path = self._plan(agent, arr)
+                path = self._replan(node, agent, arr)
             if math.isinf(path.cost):
                 continue
             arrs = list(node.arrs)
@@ -563,10 +572,13 @@ class CCBS:
         return children
 
     def _to_plan(self, paths: list[Path]) -> Plan:
-        wps = []
-        for path in paths:
-            wps.append(np.column_stack([path.times, path.pos]))
-        return Plan(tuple(self.p.names), tuple(wps), tuple(self.p.shapes))
+        return paths_to_plan(self.p, paths)
+
+
+def paths_to_plan(problem: Problem, paths: list[Path]) -> Plan:
+    """The Plan of one path per agent (waypoints: time, then the vertex position)."""
+    wps = tuple(np.column_stack([path.times, path.pos]) for path in paths)
+    return Plan(tuple(problem.names), wps, tuple(problem.shapes))
 
 
 def search(problem: Problem, config: CCBSConfig | None = None) -> CCBSResult:

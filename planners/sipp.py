@@ -64,6 +64,15 @@ class Path:
     pos: np.ndarray | None = None
     #: the caller's id for the path, -1 until it gives one (CCBS: its row in a path arena)
     pid: int = -1
+    #: a lower bound (s) on the agent's cost under the constraints it was planned with:
+    #: nan for SIPP's own (optimal) paths, whose bound is their cost; bounded-suboptimal
+    #: searches keep the optimum here when they take a dearer path
+    bound: float = math.nan
+
+    @property
+    def lower_bound(self) -> float:
+        """:attr:`bound` where set, else the path's own cost (s)."""
+        return self.cost if math.isnan(self.bound) else self.bound
 
 
 NO_PATH = Path(np.zeros(0, dtype=np.int64), np.zeros(0), INF, 0)

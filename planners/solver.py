@@ -77,7 +77,11 @@ def solve(
     except TimeLimitReached:
         stats = SearchStats(runtime_s=time.perf_counter() - t_call)
         return CCBSResult("time_limit", None, None, stats, math.nan, algorithm)
-    if algorithm == "ccbs":
+    if algorithm == "ccbs" and anytime:
+        from planners.eccbs import anytime_search
+
+        result = anytime_search(problem, config, w=1.0, seed=seed, algorithm="ccbs")
+    elif algorithm == "ccbs":
         from planners.ccbs import search
 
         result = search(problem, config)
