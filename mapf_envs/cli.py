@@ -25,13 +25,54 @@ def subcommand(name: str, help_text: str):
 
 
 # ----------------------------------------------------------------------------- plan
-@subcommand("plan", "plan with CCBS on a reference map/task, a MovingAI map/scen or a 3D scenario")
+@subcommand(
+    "plan",
+    "plan with CCBS, bounded-suboptimal CCBS or prioritized planning on a "
+    "reference map/task, a MovingAI map/scen, a 3D scenario or a shipped example",
+)
 def _plan_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("map", help="map: reference grid XML, GraphML roadmap, MovingAI .map, or .yaml")
+    p.add_argument(
+        "map", nargs="?", help="map: reference grid XML, GraphML roadmap, MovingAI .map, or .yaml"
+    )
     p.add_argument("task", nargs="?", help="task XML or MovingAI .scen (not for .yaml scenarios)")
+    p.add_argument(
+        "--example",
+        "-e",
+        metavar="NAME",
+        help="a shipped instance instead of map/task: counterexample, room-8-8, "
+        "empty-16-16 or hall-3d (planners.examples)",
+    )
+    p.add_argument(
+        "--algorithm",
+        "-a",
+        choices=("ccbs", "eccbs", "pp"),
+        default="ccbs",
+        help="ccbs: optimal (default); eccbs: sum of costs <= w x optimum; "
+        "pp: prioritized planning (fast, no bound)",
+    )
+    p.add_argument(
+        "--w", type=float, default=1.1, help="eccbs's suboptimality bound w >= 1 (default 1.1)"
+    )
+    p.add_argument(
+        "--anytime",
+        action="store_true",
+        help="start from prioritized planning and improve until the time limit; "
+        "report the best plan and the best lower bound",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of pp's random orders (default 0)")
     p.add_argument("--config", help="reference config XML (<algorithm> tags)")
     p.add_argument("--connectedness", "-k", type=int, help="grid connectedness (2D: 2..5)")
-    p.add_argument("--time-limit", type=float, help="search time limit in s (default 30)")
+    p.add_argument(
+        "--time-limit",
+        type=float,
+        help="limit in s for the whole call: graph, heuristics and search (default 30)",
+    )
+    p.add_argument(
+        "--memory-limit",
+        type=float,
+        default=4.0,
+        help="GB the search graph may take; larger worlds are refused up front (default 4)",
+    )
     p.add_argument("--node-limit", type=int, help="high-level expansion limit (default none)")
     p.add_argument("--agents", "-n", type=int, help="use the first N agents of the task")
     p.add_argument(
@@ -45,13 +86,111 @@ def _plan_args(p: argparse.ArgumentParser) -> None:
     p.set_defaults(run=_plan_run)
 
 
-def _plan_run(a: argparse.Namespace) -> int:
+def format_cost(x: float) -> str:
+    """A cost (s) for people: snapped to 1e-6 when within 5e-9 of it (SIPP rounds times
+    to a 1e-8 s grid, so an exact 18 can come out as 17.999999999), at most 9 decimals."""
+    if x != x or x in (float("inf"), float("-inf")):
+        return str(x)
+    r = round(x, 6)
+    if abs(x - r) < 5e-9:
+        x = r
+    return f"{x:.9f}".rstrip("0").rstrip(".")
+
+
+def _check_out(path: str) -> None:
+    """ValueError unless ``path`` can be written (checked before any search runs, by
+    opening it for appending; a file that did not exist is removed again)."""
+    from pathlib import Path
+
+    p = Path(path)
+    if p.is_dir():
+        raise ValueError(f"--out {path}: is a directory, expected a file name")
+    if p.suffix.lower() not in (".xml", ".json"):
+        raise ValueError(f"--out {path}: the plan is written as .xml or .json, not {p.suffix!r}")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise ValueError(f"--out {path}: the directory {parent} does not exist")
+    existed = p.exists()
+    try:
+        with open(p, "a"):
+            pass
+    except OSError as err:
+        raise ValueError(f"--out {path}: not writable: {err.strerror or err}") from err
+    if not existed:
+        p.unlink()
+
+
+def _plan_inputs(a: argparse.Namespace):
+    """(world, tasks, shapes, speed, connectedness, names, reference config) of the
+    command line's map/task or example."""
     import planners
+    from planners import examples
     from planners.formats import GridScenario
 
-    t_load = time.perf_counter()
+    if a.example:
+        if a.map or a.task:
+            raise ValueError("give either --example or a map (and task), not both")
+        map_path, task_path, config_path = examples.files(a.example)
+        a.map, a.task = str(map_path), (str(task_path) if task_path else None)
+        a.config = a.config or (str(config_path) if config_path else None)
+    if not a.map:
+        raise ValueError("a map file (and task) or --example NAME is needed")
+    if a.agents is not None and a.agents < 1:
+        raise ValueError(f"--agents/-n must be >= 1, got {a.agents}")
     loaded = planners.load(a.map)
     ref = planners.load_config(a.config, strict=False) if a.config else planners.ReferenceConfig()
+    if isinstance(loaded, GridScenario):
+        if a.task:
+            raise ValueError(f"{a.map} is a scenario; it has its own agents, drop {a.task}")
+        world, tasks, shapes = loaded.grid, list(loaded.agents), list(loaded.shapes)
+        speed, names = loaded.speed, list(loaded.names)
+        k = loaded.connectedness
+    else:
+        if not a.task:
+            raise ValueError("a task file is needed with this map")
+        world = loaded
+        if a.task.endswith(".scen"):
+            tasks = planners.load_scen(a.task, a.agents, grid=world)
+        else:
+            tasks = planners.load_task(a.task, a.agents, world=world)
+        radius = a.radius if a.radius is not None else ref.agent_size
+        shapes = [planners.Shape(radius * getattr(world, "cell_size", 1.0))] * len(tasks)
+        speed, names = 1.0, None
+        k = ref.connectedness
+    if a.connectedness is not None:
+        k = a.connectedness
+    if a.agents is not None:
+        if a.agents > len(tasks):
+            raise ValueError(f"--agents/-n {a.agents}: {a.map} has only {len(tasks)} agents")
+        tasks, shapes = tasks[: a.agents], shapes[: a.agents]
+        names = names[: a.agents] if names else None
+    return world, tasks, shapes, speed, k, names, ref
+
+
+def _plan_run(a: argparse.Namespace) -> int:
+    try:
+        return _plan(a)
+    except OSError as err:  # a directory, a device, no permission: one line, not a traceback
+        where = err.filename or "input"
+        raise ValueError(f"{where}: {err.strerror or err}") from err
+    except MemoryError as err:
+        raise ValueError(
+            "out of memory while loading or planning: use a smaller grid, a lower "
+            "connectedness or --memory-limit"
+        ) from err
+
+
+def _plan(a: argparse.Namespace) -> int:
+    import planners
+
+    t_load = time.perf_counter()
+    if a.out:
+        _check_out(a.out)
+    if not (a.w >= 1.0 and a.w < float("inf")):
+        raise ValueError(f"--w must be a number >= 1, got {a.w}")
+    if not a.memory_limit > 0.0:
+        raise ValueError(f"--memory-limit must be > 0 GB, got {a.memory_limit}")
+    world, tasks, shapes, speed, k, names, ref = _plan_inputs(a)
     overrides: dict = {}
     if a.time_limit is not None:
         overrides["time_limit"] = a.time_limit
@@ -63,65 +202,51 @@ def _plan_run(a: argparse.Namespace) -> int:
         config = planners.config_from_reference(ref, **overrides)
     else:
         config = planners.CCBSConfig(**overrides)
-    if isinstance(loaded, GridScenario):
-        if a.task:
-            print(f"error: {a.map} is a scenario; it has its own agents, drop {a.task}")
-            return 2
-        world = loaded.grid
-        tasks = list(loaded.agents)
-        shapes = list(loaded.shapes)
-        speed = loaded.speed
-        k = a.connectedness or loaded.connectedness
-        names = list(loaded.names)
-    else:
-        if not a.task:
-            print("error: a task file is needed with this map")
-            return 2
-        world = loaded
-        if a.task.endswith(".scen"):
-            tasks = planners.load_scen(a.task, a.agents, grid=world)
-        else:
-            tasks = planners.load_task(a.task, a.agents, world=world)
-        radius = a.radius if a.radius is not None else ref.agent_size
-        shapes = [planners.Shape(radius * getattr(world, "cell_size", 1.0))] * len(tasks)
-        speed = 1.0
-        k = a.connectedness or ref.connectedness
-        names = None
-    if a.agents is not None:
-        tasks = tasks[: a.agents]
-        shapes = shapes[: a.agents]
-        names = names[: a.agents] if names else None
     load_s = time.perf_counter() - t_load
     result = planners.solve(
         world,
         [t.start for t in tasks],
         [t.goal for t in tasks],
+        algorithm=a.algorithm,
+        w=a.w,
+        anytime=a.anytime,
         shapes=shapes,
         speed=speed,
         connectedness=k,
         config=config,
         agents=names,
+        memory_limit=int(a.memory_limit * 1e9),
+        seed=a.seed,
     )
     s = result.stats
+    label = a.algorithm + (f" w={a.w:g}" if a.algorithm == "eccbs" else "")
+    label += " anytime" if a.anytime else ""
+    print(f"algorithm       {label}")
     print(f"status          {result.status}")
     print(f"agents          {len(tasks)}")
-    print(f"sum of costs    {result.sum_of_costs:.9f}")
-    print(f"makespan        {result.makespan:.9f}")
-    print(f"runtime         {s.runtime_s:.4f} s (search), {load_s:.4f} s (loading)")
-    print(f"high level      {s.hl_expanded} expanded, {s.hl_generated} generated")
-    print(f"low level       {s.ll_searches} searches, {s.ll_expanded} expansions")
+    print(f"sum of costs    {format_cost(result.sum_of_costs)}")
+    print(f"lower bound     {format_cost(result.lower_bound)}")
+    print(f"makespan        {format_cost(result.makespan)}")
+    print(f"nodes           {s.hl_expanded} expanded, {s.hl_generated} generated (high level); "
+          f"{s.ll_searches} searches, {s.ll_expanded} expansions (low level)")  # fmt: skip
     print(f"conflicts       {s.cardinal_solved} cardinal, {s.semicardinal_solved} semi-cardinal")
-    if result.solved and a.out:
+    print(f"time            {s.runtime_s:.4f} s (planning, all of it), {load_s:.4f} s (loading)")
+    if result.has_plan and a.out:
         report = planners.validate(result.plan, world)
         if not report.ok:
-            print(f"error: the plan failed validation: {report.first.message}")
+            print(f"error: the plan failed validation: {report.first.message}", file=sys.stderr)
             return 1
-        if a.out.endswith(".xml"):
-            planners.save_log(a.out, result.plan, list(tasks), s.runtime_s, world)
-        else:
-            planners.save(a.out, result.plan)
+        try:
+            if a.out.endswith(".xml"):
+                planners.save_log(a.out, result.plan, list(tasks), s.runtime_s, world)
+            else:
+                planners.save(a.out, result.plan)
+        except OSError as err:
+            print(f"error: --out {a.out}: cannot write the plan: {err.strerror or err}",
+                  file=sys.stderr)  # fmt: skip
+            return 1
         print(f"plan written to {a.out}")
-    return 0 if result.solved else 1
+    return 0 if result.has_plan else 1
 
 
 # ----------------------------------------------------------------------------- bench, demo

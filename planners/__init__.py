@@ -105,6 +105,10 @@ def load(path: str | Path, world: Grid | Roadmap | None = None):
     map / roadmap / task / config / log (a log needs ``world``)."""
     p = Path(path)
     ext = p.suffix.lower()
+    if p.is_dir():
+        raise FormatError(f"{p}: is a directory, expected a file")
+    if not p.is_file():
+        raise FormatError(f"{p}: no such file")
     if ext == ".json":
         return load_plan(p)
     if ext in (".yaml", ".yml"):

@@ -54,24 +54,29 @@ class ECCBS(CCBS):
         super().__init__(problem, replace(config, use_cardinal=False, hlh_type=Heuristic.NONE))
         self.w = float(w)
         self.res = Reservations()
+        #: w times the smallest lower bound in OPEN: nodes costing at most this are in FOCAL
+        self.focal_bound = 0.0
 
     # ------------------------------------------------------------- low level
-    def _focal(self, agent: int, constraints: np.ndarray, others) -> Path:
-        """The agent's path: the conflict-free one when it is within ``w`` of the optimum
-        under ``constraints``, else the optimum; ``bound`` holds the optimum's cost."""
+    def _focal(self, agent: int, constraints: np.ndarray, others, rest: float) -> Path:
+        """The agent's path: the one avoiding ``others`` (agent, path id, path) when it
+        costs at most ``w`` times the optimum under ``constraints`` or at most ``rest``
+        (s, what the node's other paths leave of the focal bound), else the optimum;
+        ``bound`` holds the optimum's cost."""
         best = self._plan(agent, constraints)
         if not math.isfinite(best.cost) or self.w == 1.0 or not others:
             return best
         rows = avoiding(self.p, self.res, agent, others)
         alt = self._plan(agent, np.concatenate((constraints, rows)))
-        if alt.cost <= self.w * best.cost + TOL:
+        if alt.cost <= max(self.w * best.cost, rest) + TOL:
             alt.bound = best.cost
             return alt
         return best
 
     def _replan(self, node: _Node, agent: int, constraints: np.ndarray) -> Path:
         others = [(j, int(node.pids[j]), node.paths[j]) for j in range(self.p.n) if j != agent]
-        return self._focal(agent, constraints, others)
+        rest = self.focal_bound - (node.cost - node.paths[agent].cost)
+        return self._focal(agent, constraints, others, rest)
 
     # ------------------------------------------------------------ high level
     def solve(self) -> CCBSResult:
@@ -91,13 +96,18 @@ class ECCBS(CCBS):
 
     def _solve(self, t0: float) -> CCBSResult:
         p = self.p
-        paths: list[Path] = []
+        # the root: every agent's optimum gives the bound; then, agent by agent, the path
+        # avoiding the agents before it wherever the root stays within w of the bound
+        paths = [self._plan(a, NO_CONSTRAINTS) for a in range(p.n)]
+        if any(math.isinf(x.cost) for x in paths):
+            return self._result("infeasible", t0)
+        self.focal_bound = self.w * float(sum(x.cost for x in paths))
         done = []
         for a in range(p.n):
-            path = self._focal(a, NO_CONSTRAINTS, done)
-            if math.isinf(path.cost):
-                return self._result("infeasible", t0)
-            paths.append(path)
+            cost = float(sum(x.cost for x in paths))
+            rest = self.focal_bound - (cost - paths[a].cost)
+            path = self._focal(a, NO_CONSTRAINTS, done, rest)
+            paths[a] = path
             done.append((a, self.arena.add(path), path))
         pids = np.array([x.pid for x in paths], dtype=np.int64)
         root = _Node(paths, pids, float(sum(x.cost for x in paths)), [NO_CONSTRAINTS] * p.n,
@@ -126,7 +136,8 @@ class ECCBS(CCBS):
             if self.cfg.node_limit is not None and self.stats.hl_expanded >= self.cfg.node_limit:
                 return self._result("node_limit", t0)
             self.lower_bound = max(self.lower_bound, open_lb[0][0])
-            bound = self.w * open_lb[0][0] + TOL
+            self.focal_bound = self.w * open_lb[0][0]
+            bound = self.focal_bound + TOL
             while open_cost and open_cost[0][0] <= bound:
                 cost, tie, node = heapq.heappop(open_cost)
                 if not node.closed:

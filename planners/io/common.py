@@ -22,6 +22,22 @@ PathLike = str | Path
 Cell = tuple[int, ...]
 
 
+#: the most cells a grid file may declare (width x height [x depth]); anything larger is
+#: refused before any memory is allocated (the planner's own memory limit is lower still)
+MAX_CELLS = 100_000_000
+
+
+def check_cells(where: str, dims: Sequence[int]) -> None:
+    """FormatError when a grid of ``dims`` cells would exceed :data:`MAX_CELLS`."""
+    n = math.prod(int(d) for d in dims)
+    if n > MAX_CELLS:
+        shown = " x ".join(str(int(d)) for d in dims)
+        raise FormatError(
+            f"{where}: a grid of {shown} = {n:,} cells is larger than the {MAX_CELLS:,} "
+            "cells a map may have (planners.io.common.MAX_CELLS)"
+        )
+
+
 class FormatError(ValueError):
     """A file (or record) does not follow its format; the message says where and why."""
 

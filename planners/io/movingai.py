@@ -23,6 +23,7 @@ from planners.io.common import (
     _parse_float,
     _parse_int,
     _read_lines,
+    check_cells,
     check_task,
 )
 
@@ -76,6 +77,7 @@ def load_movingai_map(
     h, w = dims["height"], dims["width"]
     if len(body) != h:
         raise FormatError(f"{path}: the map has {len(body)} rows, expected height {h}")
+    check_cells(str(path), (h, w))
     occ = np.zeros((h, w), dtype=bool)
     for i, row in enumerate(body):
         line_no = n + 2 + i

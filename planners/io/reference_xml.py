@@ -51,6 +51,7 @@ from planners.io.common import (
     _parse_xml,
     _pt,
     _write_xml,
+    check_cells,
     check_task,
 )
 from planners.io.movingai import load_movingai_map
@@ -117,6 +118,7 @@ def _grid_from_doc(doc: _Doc, cell_size: float, origin: Sequence[float]) -> Grid
             f"{doc.at(grid_el)}: <grid> has {len(rows)} <row> elements, expected "
             f"<height> = {height}"
         )
+    check_cells(doc.at(map_el), (height, width))
     occ = np.zeros((height, width), dtype=bool)
     for i, row in enumerate(rows):
         cells = (row.text or "").split()

@@ -40,6 +40,7 @@ from planners.io.common import (
     FormatError,
     PathLike,
     _make_grid,
+    check_cells,
     check_task,
 )
 
@@ -158,6 +159,7 @@ def load_scenario(path: PathLike) -> GridScenario:
     size = _yaml_ints(f"{f}: size", d["size"])
     if min(size) < 1:
         raise FormatError(f"{f}: size must be >= 1 cell in each axis, got {list(size)}")
+    check_cells(f"{f}: size", size)
     cell_size = _yaml_number(f"{f}: cell_size (m)", d["cell_size"])
     origin_v = d.get("origin", [0.0, 0.0, 0.0])
     if not isinstance(origin_v, list) or len(origin_v) != 3:
