@@ -37,7 +37,17 @@ Presets (:func:`scenarios` lists them, :func:`get_scenario` builds one):
 * ``random-<seed>`` (``random-2`` registered; random-0 is a hard one for CCBS):
   :func:`random_scenario`;
 * ``ref-small-8x8``: a small 2D reference map and task shipped in ``mapf_envs/data/``,
-  lifted to a flight level of 1.0 m by :func:`from_reference`.
+  lifted to a flight level of 1.0 m by :func:`from_reference`;
+* swarm and obstacle halls (:func:`hall`: 6 x 6 x 3 m, vertices every 0.5 m, 11 x 11 x 5):
+  ``hall-16`` (16 drones, eccbs w = 1.25: optimal CCBS does not finish in 30 s), ``hall-49``
+  (49 drones, the swarm-demo size, prioritized planning), ``columns`` (4 pillars, 11
+  drones, eccbs w = 1.1), ``window`` (a wall with one window, 8 drones, eccbs w = 1.1) and
+  ``low-ceiling`` (a corridor one cell wide under a 2.25 m ceiling: 4 drones pass one above
+  the other, optimal ccbs).
+
+Each scenario names its planner (``planner``, ``w``): optimal CCBS where it is fast, a
+stated bounded-suboptimal or prioritized choice beyond; :func:`scenarios` lists the size
+and planner of every preset.
 
 ``get_scenario`` also takes a path to our YAML scenario file
 (:func:`planners.formats.load_scenario`, see :func:`from_yaml`).
@@ -120,9 +130,18 @@ class Scenario:
     obstacles: np.ndarray | None = None
     anchors: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
+    #: the planner this scenario is planned with by default ("ccbs" optimal, "eccbs"
+    #: bounded-suboptimal with ``w``, "pp" prioritized planning): optimal where it is fast
+    planner: str = "ccbs"
+    #: eccbs's suboptimality bound (sum of costs <= w x optimum)
+    w: float = 1.0
 
     def __post_init__(self) -> None:
         where = f"scenario {self.name!r}"
+        if self.planner not in ("ccbs", "eccbs", "pp"):
+            raise ValueError(f"{where}: planner must be ccbs, eccbs or pp, got {self.planner!r}")
+        if not (math.isfinite(self.w) and self.w >= 1.0):
+            raise ValueError(f"{where}: w must be >= 1, got {self.w!r}")
         if self.grid.ndim != 3:
             raise ValueError(f"{where}: the grid must be 3D, got {self.grid.ndim}D")
         n = len(self.agents)
@@ -189,12 +208,19 @@ class Scenario:
         return h.hexdigest()
 
     def plan(self, config: CCBSConfig | None = None) -> Plan:
-        """The CCBS plan (cached); see :func:`plan_scenario`."""
+        """The plan by the scenario's planner (cached); see :func:`plan_scenario`."""
         return plan_scenario(self, config)
+
+    @property
+    def summary(self) -> str:
+        """Size and planner in a few words: ``16 drones, 11x11x5 grid, eccbs w=1.1``."""
+        grid = "x".join(str(v) for v in self.grid.shape)
+        planner = f"eccbs w={self.w:g}" if self.planner == "eccbs" else self.planner
+        return f"{self.n_agents} drones, {grid} grid, {planner}"
 
 
 # ------------------------------------------------------------------------------ planning
-_PLAN_CACHE: dict[tuple[str, CCBSConfig], Plan] = {}
+_PLAN_CACHE: dict[tuple, Plan] = {}
 
 
 def plan_cache_clear() -> None:
@@ -202,15 +228,24 @@ def plan_cache_clear() -> None:
     _PLAN_CACHE.clear()
 
 
-def plan_scenario(scenario: Scenario, config: CCBSConfig | None = None) -> Plan:
-    """Plan ``scenario`` with CCBS; cached per (scenario content, config).
+def plan_scenario(
+    scenario: Scenario,
+    config: CCBSConfig | None = None,
+    algorithm: str | None = None,
+    w: float | None = None,
+) -> Plan:
+    """Plan ``scenario`` with its planner (``scenario.planner``, ``scenario.w``; or
+    ``algorithm`` and ``w`` given here); cached per (scenario content, config, algorithm,
+    w).
 
     The Plan's positions are metres (grid vertices), times seconds; ``plan.meta`` holds
-    the CCBS status, sum of costs, makespan and search statistics. Raises
-    :class:`PlanningError` (naming the scenario and the CCBS status) when CCBS does not
-    solve it, ValueError for bad tasks (shared or unreachable vertices)."""
+    the algorithm, status, sum of costs, lower bound, makespan and search statistics.
+    Raises :class:`PlanningError` (naming the scenario, the algorithm and its status)
+    when no plan is found, ValueError for bad tasks (shared or unreachable vertices)."""
     config = config or CCBSConfig()
-    key = (scenario.content_key(), config)
+    algorithm = algorithm or scenario.planner
+    w = scenario.w if w is None else float(w)
+    key = (scenario.content_key(), config, algorithm, w)
     plan = _PLAN_CACHE.get(key)
     if plan is not None:
         return plan
@@ -219,6 +254,8 @@ def plan_scenario(scenario: Scenario, config: CCBSConfig | None = None) -> Plan:
             scenario.grid,
             list(scenario.starts),
             list(scenario.goals),
+            algorithm=algorithm,
+            w=w,
             shapes=list(scenario.shapes),
             speed=scenario.speed,
             connectedness=scenario.connectedness,
@@ -229,14 +266,18 @@ def plan_scenario(scenario: Scenario, config: CCBSConfig | None = None) -> Plan:
         raise ValueError(f"scenario {scenario.name!r}: {err}") from err
     if not res.solved or res.plan is None:
         raise PlanningError(
-            f"scenario {scenario.name!r}: CCBS did not find a plan (status {res.status!r}, "
-            f"time limit {config.time_limit} s, {res.stats.hl_expanded} nodes expanded)"
+            f"scenario {scenario.name!r}: {algorithm} did not find a plan (status "
+            f"{res.status!r}, time limit {config.time_limit} s, {res.stats.hl_expanded} nodes "
+            "expanded)"
         )
     meta = dict(res.plan.meta)
     meta.update(
         scenario=scenario.name,
+        algorithm=algorithm,
+        w=w,
         status=res.status,
         sum_of_costs=res.sum_of_costs,
+        lower_bound=res.lower_bound,
         makespan=res.makespan,
         hl_expanded=res.stats.hl_expanded,
         hl_generated=res.stats.hl_generated,
@@ -325,6 +366,95 @@ def _arena_4() -> Scenario:
         starts=[(0, 0, 0), (0, 1, 0), (0, 2, 0), (3, 1, 0), (3, 2, 0), (3, 3, 0)],
         goals=[(3, 0, 0), (3, 1, 0), (3, 2, 0), (0, 1, 0), (0, 2, 0), (0, 3, 0)],
     )
+
+
+# ------------------------------------------------------------------------------ halls
+#: the swarm hall: 6 x 6 x 3 m, vertices every 0.5 m from 0.5 m off the walls and the
+#: floor (11 x 11 x 5 vertices, z 0.5 .. 2.5 m)
+HALL_ARENA: Box3 = ((0.0, 0.0, 0.0), (6.0, 6.0, 3.0))
+HALL_CELL = 0.5
+HALL_ORIGIN = (0.5, 0.5, 0.5)
+HALL_GRID_SHAPE = (11, 11, 5)
+
+
+def hall(
+    name: str,
+    description: str,
+    starts: Sequence[Cell],
+    goals: Sequence[Cell],
+    obstacles: np.ndarray | None = None,
+    planner: str = "ccbs",
+    w: float = 1.0,
+    shape: Shape = PAPER_SHAPE,
+    arena: Box3 = HALL_ARENA,
+    grid_shape: tuple[int, int, int] = HALL_GRID_SHAPE,
+) -> Scenario:
+    """A task in a hall (default the 6 x 6 x 3 m swarm hall) with obstacle cells
+    ``obstacles`` (a boolean array of ``grid_shape``; each becomes a cube of side 0.5 m
+    in the simulator), planned by ``planner``."""
+    occ = np.zeros(grid_shape, dtype=bool) if obstacles is None else np.asarray(obstacles, bool)
+    grid = Grid(occ, HALL_CELL, HALL_ORIGIN, name=name)
+    n = len(starts)
+    return Scenario(
+        name=name, description=description, arena=arena, grid=grid, agents=_names(n),
+        starts=tuple(starts), goals=tuple(goals), shapes=(shape,) * n, speed=PAPER_SPEED,
+        takeoff_height=HALL_ORIGIN[2], anchors=corner_anchors(arena), planner=planner, w=w,
+    )  # fmt: skip
+
+
+def _block(i0: int, j0: int, side: int, k: int = 0, step: int = 1) -> list[Cell]:
+    """A ``side`` x ``side`` block of cells at level k, ``step`` cells apart, row by row."""
+    return [(i0 + step * a, j0 + step * b, k) for a in range(side) for b in range(side)]
+
+
+def _hall_16() -> Scenario:
+    starts = _block(0, 2, 4, step=2)  # x 0.5 .. 3.5 m on the floor level
+    goals = [(10 - i, 10 - j, 1) for (i, j, _) in starts]  # mirrored through the centre
+    return hall("hall-16", "6x6x3 m hall, 16 drones: a 4x4 block flies to its mirror image "
+                "one level up", starts, goals, planner="eccbs", w=1.25)  # fmt: skip
+
+
+def _hall_49() -> Scenario:
+    starts = [(i, j, 0) for i in range(0, 11, 3) for j in range(0, 11, 2)]  # 24
+    starts += [(i, j, 2) for i in range(1, 11, 2) for j in range(1, 11, 2)]  # 25
+    goals = [(10 - i, 10 - j, 4 - k) for (i, j, k) in starts]
+    return hall("hall-49", "6x6x3 m hall, 49 drones on two levels fly to the mirror image "
+                "(the swarm-demo size)", starts, goals, planner="pp")  # fmt: skip
+
+
+def _columns() -> Scenario:
+    occ = np.zeros(HALL_GRID_SHAPE, dtype=bool)
+    for i in (3, 7):
+        for j in (3, 7):
+            occ[i, j, :] = True  # four columns from the floor to the ceiling
+    starts = [(0, j, 0) for j in (1, 3, 5, 7, 9)] + [(10, j, 0) for j in (0, 2, 4, 6, 8, 10)]
+    goals = [(10, j, 1) for j in (9, 7, 5, 3, 1)] + [(0, j, 1) for j in (10, 8, 6, 4, 2, 0)]
+    return hall("columns", "6x6x3 m hall with 4 columns, 11 drones cross between them",
+                starts, goals, occ, planner="eccbs", w=1.1)  # fmt: skip
+
+
+def _window() -> Scenario:
+    occ = np.zeros(HALL_GRID_SHAPE, dtype=bool)
+    occ[5, :, :] = True
+    # a window 1.5 m wide from 0.75 to 2.25 m: a 0.75 m tall cylinder passes at 1.5 m
+    occ[5, 4:7, 1:4] = False
+    starts = [(1, j, 0) for j in (1, 3, 5, 7, 9)] + [(9, j, 0) for j in (2, 5, 8)]
+    goals = [(9, j, 2) for j in (9, 7, 5, 3, 1)] + [(1, j, 2) for j in (8, 5, 2)]
+    return hall("window", "6x6x3 m hall split by a wall with one window, 8 drones pass it "
+                "both ways", starts, goals, occ, planner="eccbs", w=1.1)  # fmt: skip
+
+
+def _low_ceiling() -> Scenario:
+    occ = np.zeros(HALL_GRID_SHAPE, dtype=bool)
+    occ[4:7, :, :] = True
+    # a corridor one cell wide under a ceiling at 2.25 m: flight levels 0.5, 1.0 and 1.5 m,
+    # so two drones pass only one above the other (0.5 and 1.5 m, 1 m apart)
+    occ[4:7, 5, 0:4] = False
+    starts = [(1, 4, 0), (1, 6, 0), (9, 4, 0), (9, 6, 0)]
+    goals = [(9, 5, 0), (9, 3, 2), (1, 5, 0), (1, 7, 2)]
+    return hall("low-ceiling", "6x6x3 m hall, 4 drones swap sides through a corridor one "
+                "cell wide under a 1.75 m ceiling: they must pass one above the other",
+                starts, goals, occ, planner="ccbs")  # fmt: skip
 
 
 # ------------------------------------------------------------------------------ random
@@ -521,13 +651,37 @@ _PRESETS: dict[str, tuple[str, Callable[[], Scenario]]] = {
         lambda: random_scenario(2),
     ),
     "ref-small-8x8": ("a bundled 8x8 2D map with 4 agents lifted to 1.0 m", _ref_small),
+    "hall-16": ("6x6x3 m hall, 16 drones fly a 4x4 block to its mirror image", _hall_16),
+    "hall-49": ("6x6x3 m hall, 49 drones on two levels (swarm-demo size)", _hall_49),
+    "columns": ("6x6x3 m hall with 4 columns, 11 drones cross", _columns),
+    "window": ("6x6x3 m hall split by a wall with a window, 8 drones", _window),
+    "low-ceiling": (
+        "6x6x3 m hall, a low corridor forces vertical crossings, 4 drones",
+        _low_ceiling,
+    ),
+}
+#: size and planner of each preset, as :attr:`Scenario.summary` gives them (kept here so
+#: that listing the presets builds none; tests check that they agree)
+_SUMMARIES: dict[str, str] = {
+    "arena-1": "3 drones, 4x4x3 grid, ccbs",
+    "arena-solo": "1 drones, 4x4x3 grid, ccbs",
+    "arena-2": "2 drones, 4x4x3 grid, ccbs",
+    "arena-3": "4 drones, 4x4x3 grid, ccbs",
+    "arena-4": "6 drones, 4x4x3 grid, ccbs",
+    "random-2": "4 drones, 6x6x3 grid, ccbs",
+    "ref-small-8x8": "4 drones, 8x8x1 grid, ccbs",
+    "hall-16": "16 drones, 11x11x5 grid, eccbs w=1.25",
+    "hall-49": "49 drones, 11x11x5 grid, pp",
+    "columns": "11 drones, 11x11x5 grid, eccbs w=1.1",
+    "window": "8 drones, 11x11x5 grid, eccbs w=1.1",
+    "low-ceiling": "4 drones, 11x11x5 grid, ccbs",
 }
 _BUILT: dict[str, Scenario] = {}
 
 
 def scenarios() -> dict[str, str]:
-    """The presets: {name: one-line description}."""
-    return {name: desc for name, (desc, _) in _PRESETS.items()}
+    """The presets: {name: one-line description [size and planner]}."""
+    return {name: f"{desc} [{_SUMMARIES[name]}]" for name, (desc, _) in _PRESETS.items()}
 
 
 def get_scenario(spec: str | Path | Scenario = DEFAULT_SCENARIO) -> Scenario:

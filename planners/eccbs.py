@@ -14,10 +14,14 @@ from FOCAL therefore costs at most ``w`` times the optimum.
 
 Low level (focal SIPP): each re-planned agent gets the optimal SIPP path under its
 constraints (its bound) and the earliest path that also avoids every other agent's current
-path (SIPP under the reservations of :mod:`planners.pp`); it takes the avoiding path when
-that costs at most ``w`` times the bound, since it has no conflict at all, else the optimal
-one. Both keep the agent's constraints (negative, positive and stay), so the search is
-sound with cylinders in 3D and with every sound branching rule.
+path (SIPP under the reservations of :mod:`planners.pp`); it takes the avoiding path, which
+has no conflict at all, when the node's cost then stays within ``w`` times the node's lower
+bound or within the current FOCAL bound, else the optimal one. Should FOCAL ever run empty
+(the node with the smallest bound spent more than its own slack), that node is replaced by
+its *optimal twin*: the same constraints with every agent's optimal path, which costs
+exactly its lower bound and so enters FOCAL. Both paths keep the agent's constraints
+(negative, positive and stay), so the search is sound with cylinders in 3D and with every
+sound branching rule.
 
 Cardinal classification and the high-level heuristic are off here (the bound comes from
 the low level); conflicts are split latest first.
@@ -54,29 +58,34 @@ class ECCBS(CCBS):
         super().__init__(problem, replace(config, use_cardinal=False, hlh_type=Heuristic.NONE))
         self.w = float(w)
         self.res = Reservations()
-        #: w times the smallest lower bound in OPEN: nodes costing at most this are in FOCAL
+        #: w times the smallest lower bound in OPEN (s): nodes costing at most this are in FOCAL
         self.focal_bound = 0.0
 
     # ------------------------------------------------------------- low level
-    def _focal(self, agent: int, constraints: np.ndarray, others, rest: float) -> Path:
-        """The agent's path: the one avoiding ``others`` (agent, path id, path) when it
-        costs at most ``w`` times the optimum under ``constraints`` or at most ``rest``
-        (s, what the node's other paths leave of the focal bound), else the optimum;
-        ``bound`` holds the optimum's cost."""
+    def _focal(self, agent: int, constraints: np.ndarray, others, rest_cost: float,
+               rest_bound: float) -> Path:  # fmt: skip
+        """The agent's path: the one avoiding ``others`` (agent, path id, path) when the
+        node stays within ``w`` of its lower bound with it (``rest_cost`` and ``rest_bound``
+        (s): the other agents' costs and bounds), else the optimum under ``constraints``;
+        ``bound`` holds the optimum's cost. Every node so keeps cost <= w x lower bound,
+        so the node with the smallest bound is always in FOCAL."""
         best = self._plan(agent, constraints)
         if not math.isfinite(best.cost) or self.w == 1.0 or not others:
             return best
         rows = avoiding(self.p, self.res, agent, others)
         alt = self._plan(agent, np.concatenate((constraints, rows)))
-        if alt.cost <= max(self.w * best.cost, rest) + TOL:
+        node_cost = rest_cost + alt.cost
+        within = max(self.w * (rest_bound + best.cost), self.focal_bound)
+        if node_cost <= within + TOL or alt.cost <= self.w * best.cost + TOL:
             alt.bound = best.cost
             return alt
         return best
 
     def _replan(self, node: _Node, agent: int, constraints: np.ndarray) -> Path:
         others = [(j, int(node.pids[j]), node.paths[j]) for j in range(self.p.n) if j != agent]
-        rest = self.focal_bound - (node.cost - node.paths[agent].cost)
-        return self._focal(agent, constraints, others, rest)
+        old = node.paths[agent]
+        return self._focal(agent, constraints, others, node.cost - old.cost,
+                           node.lb - old.lower_bound)  # fmt: skip
 
     # ------------------------------------------------------------ high level
     def solve(self) -> CCBSResult:
@@ -105,14 +114,16 @@ class ECCBS(CCBS):
         done = []
         for a in range(p.n):
             cost = float(sum(x.cost for x in paths))
-            rest = self.focal_bound - (cost - paths[a].cost)
-            path = self._focal(a, NO_CONSTRAINTS, done, rest)
+            bound = float(sum(x.lower_bound for x in paths))
+            path = self._focal(a, NO_CONSTRAINTS, done, cost - paths[a].cost,
+                               bound - paths[a].lower_bound)  # fmt: skip
             paths[a] = path
             done.append((a, self.arena.add(path), path))
         pids = np.array([x.pid for x in paths], dtype=np.int64)
         root = _Node(paths, pids, float(sum(x.cost for x in paths)), [NO_CONSTRAINTS] * p.n,
                      self._root_table(paths))  # fmt: skip
         root.n_settled = len(root.table)
+        root.lb = float(sum(x.lower_bound for x in paths))
         counter = itertools.count()
         open_lb: list = []  # (lower bound, tie, node)
         open_cost: list = []  # (cost, tie, node): OPEN nodes not yet in FOCAL
@@ -137,11 +148,16 @@ class ECCBS(CCBS):
                 return self._result("node_limit", t0)
             self.lower_bound = max(self.lower_bound, open_lb[0][0])
             self.focal_bound = self.w * open_lb[0][0]
-            bound = self.focal_bound + TOL
+            bound = self.focal_bound * (1.0 + 1e-12) + TOL
             while open_cost and open_cost[0][0] <= bound:
                 cost, tie, node = heapq.heappop(open_cost)
                 if not node.closed:
                     heapq.heappush(focal, (len(node.table), cost, tie, node))
+            if not focal:
+                *_, node = heapq.heappop(open_lb)
+                node.closed = True
+                push(self._optimal_twin(node))
+                continue
             *_, node = heapq.heappop(focal)
             node.closed = True
             if len(node.table) == 0:
@@ -152,6 +168,18 @@ class ECCBS(CCBS):
             self.stats.hl_expanded += 1
             for child in self._children(node, choose_conflict(node.table)):
                 push(child)
+
+    def _optimal_twin(self, node: _Node) -> _Node:
+        """A node with the same constraints and every agent's optimal path (cost = bound)."""
+        paths = list(node.paths)
+        for a, path in enumerate(paths):
+            if path.cost > path.lower_bound + TOL:
+                paths[a] = self._plan(a, node.arrs[a])
+        pids = np.array([self.arena.add(x) for x in paths], dtype=np.int64)
+        table = self._root_table(paths)
+        twin = _Node(paths, pids, float(sum(x.cost for x in paths)), node.arrs, table,
+                     0.0, node.n_cons, len(table))  # fmt: skip
+        return twin
 
     def _result(self, status: str, t0: float) -> CCBSResult:
         self.stats.runtime_s = time.perf_counter() - t0

@@ -137,3 +137,52 @@ def test_bad_scenarios():
         mapf_envs.parallel_env(
             scenario=stacked, physics="numpy", planner_config=CCBSConfig(time_limit=2.0)
         )
+
+
+# ------------------------------------------------------------------ halls and obstacles
+HALLS = ["hall-16", "hall-49", "columns", "window", "low-ceiling"]
+
+
+def test_the_listing_gives_size_and_planner():
+    listing = mapf_envs.scenarios()
+    for name in listing:
+        sc = get_scenario(name)
+        assert listing[name].endswith(f"[{sc.summary}]"), name
+    assert "49 drones" in listing["hall-49"] and "pp" in listing["hall-49"]
+
+
+@pytest.mark.parametrize("name", HALLS)
+def test_halls_are_planned_by_their_planner_and_validate(name):
+    sc = get_scenario(name)
+    plan = sc.plan()
+    assert plan.meta["algorithm"] == sc.planner
+    assert validate(plan, sc.grid, max_speed=sc.speed * (1 + 1e-9)).ok
+    if sc.planner != "pp":  # a proven bound
+        assert plan.meta["sum_of_costs"] <= sc.w * plan.meta["lower_bound"] + 1e-6
+    lo, hi = np.array(sc.arena)
+    assert sc.arena == ((0.0, 0.0, 0.0), (6.0, 6.0, 3.0))
+    for wp in plan.waypoints:
+        assert np.all(wp[:, 1:] > lo) and np.all(wp[:, 1:] < hi)
+
+
+def test_the_low_corridor_forces_a_vertical_crossing():
+    sc = get_scenario("low-ceiling")
+    plan = sc.plan()
+    # the corridor is x in [2.5, 3.5] m (cells i = 4..6); the drones flying opposite ways
+    # through it must use levels 1 m apart at some moment when both are inside
+    t = np.linspace(0.0, plan.makespan, 2001)
+    pos = np.stack([plan.position(a, t) for a in sc.agents])  # (N, T, 3)
+    inside = (pos[:, :, 0] > 2.4) & (pos[:, :, 0] < 3.6)
+    both = inside[:, None, :] & inside[None, :, :]
+    dz = np.abs(pos[:, None, :, 2] - pos[None, :, :, 2])
+    assert np.any(both & (dz >= 0.75))
+
+
+def test_a_swarm_hall_flies_a_few_steps():
+    env = mapf_envs.parallel_env(scenario="hall-16", physics="numpy", start="hover", max_cycles=3)
+    obs, _ = env.reset(seed=0)
+    assert len(obs) == 16
+    for _ in range(3):
+        actions = {a: env.action_space(a).sample() * 0 for a in env.agents}
+        obs, *_ = env.step(actions)
+    env.close()
