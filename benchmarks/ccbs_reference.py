@@ -10,6 +10,10 @@ machine, so the ratio is a yardstick, not a measurement of both in one run.
     python benchmarks/ccbs_reference.py                # all rows, 30 s limit
     python benchmarks/ccbs_reference.py --quick        # rows the reference solved < 0.05 s
     python benchmarks/ccbs_reference.py --sets empty-16-16 --config full --csv out.csv
+    python benchmarks/ccbs_reference.py --data /path/to/shared/data   # data elsewhere
+
+Without the reference data (``../shared/data/ccbs`` beside the repository, or ``--data``)
+it says where it looked and exits with status 2.
 """
 
 from __future__ import annotations
@@ -129,11 +133,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--branching", choices=("stay", "delta", "reference"), default="stay")
     ap.add_argument("--jobs", type=int, default=1, help="parallel processes (timings get noisier)")
     ap.add_argument("--csv", help="write per-row results here")
+    ap.add_argument("--data", type=Path, help="the shared data folder (default ../shared/data)")
     a = ap.parse_args(argv)
+    global DATA
+    if a.data is not None:
+        DATA = a.data / "ccbs"
     path = DATA / "reference_results.csv"
     if not path.is_file():
-        print(f"skipped: reference results not found at {path}")
-        return 0
+        print(f"error: the reference results are not at {path}: this benchmark needs the CCBS "
+              "reference data (../shared/data/ccbs beside the repository, or --data DIR)",
+              file=sys.stderr)  # fmt: skip
+        return 2
     rows = list(csv.DictReader(path.open()))
     if a.sets:
         rows = [r for r in rows if r["set"] in a.sets]

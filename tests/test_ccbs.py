@@ -51,7 +51,16 @@ def _world(set_name: str):
     return _WORLDS[set_name]
 
 
-@pytest.mark.parametrize("row", _reference_rows(), ids=_row_id)
+def _reference_params() -> list:
+    rows = _reference_rows()
+    if rows:
+        return [pytest.param(r, id=_row_id(r)) for r in rows]
+    missing = CCBS_DATA / "reference_results.csv"
+    reason = f"reference data not found: {missing} (the repo's sibling shared/data)"
+    return [pytest.param(None, id="no-data", marks=pytest.mark.skip(reason=reason))]
+
+
+@pytest.mark.parametrize("row", _reference_params())
 def test_sum_of_costs_equals_reference(row, ccbs_data):
     world = _world(row["set"])
     tasks = planners.load_task(ccbs_data / row["set"] / row["task"], int(row["n_agents"]))
