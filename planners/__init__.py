@@ -27,6 +27,7 @@ import json
 from pathlib import Path
 
 import planners.ccbs  # noqa: F401  (planners.ccbs is the module, not a function)
+import planners.examples  # noqa: F401  (shipped instances, planners.examples.path)
 from planners.ccbs import CCBSConfig, CCBSResult, Heuristic, SearchStats
 from planners.conflicts import ConflictKind
 from planners.constraints import Branching
