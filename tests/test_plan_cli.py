@@ -111,12 +111,25 @@ def test_memory_limit_refuses_oversize_grids_up_front(capsys, tmp_path):
     assert rc == 2 and "needs about" in err and "GB" in err
 
 
-def test_the_time_limit_covers_the_graph_build():
-    grid = planners.Grid(np.zeros((1500, 1500), dtype=bool))
-    starts, goals = [(0, 0), (1499, 1499)], [(1499, 1499), (0, 0)]
-    res = planners.solve(grid, starts, goals, time_limit=0.05)
+def test_the_time_limit_covers_the_graph_build(monkeypatch):
+    """A graph build slower than the limit ends the call with 'time_limit' before any
+    search (issue 15: the clock used to start after the graph build and the heuristics,
+    so this easy task came back 'solved' however long the build took)."""
+    import time
+
+    import planners.problem
+
+    real = planners.problem.build_graph
+
+    def slow_build(*args, **kw):
+        time.sleep(0.3)
+        return real(*args, **kw)
+
+    monkeypatch.setattr(planners.problem, "build_graph", slow_build)
+    grid = planners.Grid(np.zeros((10, 10), dtype=bool))
+    res = planners.solve(grid, [(0, 0), (9, 9)], [(9, 9), (0, 0)], time_limit=0.1)
     assert res.status == "time_limit"
-    assert res.stats.runtime_s < 10.0  # stopped between steps, not after a full search
+    assert res.stats.ll_searches == 0 and res.stats.runtime_s >= 0.3
 
 
 def test_costs_print_exactly():
