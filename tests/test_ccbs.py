@@ -376,18 +376,19 @@ def test_every_returned_3d_plan_is_valid(problem):
 
 # -------------------------------------------------------------------- layout and names
 def test_public_names_never_shadow_modules():
-    import importlib
     import types
+    from pathlib import Path
 
     import planners.ccbs as m
 
     assert isinstance(m, types.ModuleType) and m.__name__ == "planners.ccbs"
-    for name in dir(planners):
-        try:
-            importlib.import_module(f"planners.{name}")
-        except ImportError:
-            continue
+    root = Path(planners.__file__).parent
+    modules = {p.stem for p in root.glob("*.py")} | {
+        p.parent.name for p in root.glob("*/__init__.py")
+    }
+    for name in modules & set(dir(planners)):
         assert isinstance(getattr(planners, name), types.ModuleType), name
+    assert callable(planners.solve) and callable(planners.validate)
 
 
 def test_the_old_entry_point_still_works_with_a_deprecation_warning():
