@@ -165,6 +165,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--time-limit", type=float, help="per run, s (default 30; quick: 5)")
     ap.add_argument("--step", type=int, help="agents added per step (default 5; quick: 10)")
     ap.add_argument("--cap", type=int, default=400, help="largest N tried (default 400)")
+    ap.add_argument("--algorithms", nargs="*", choices=[lab for lab, *_ in ALGORITHMS],
+                    help="only these (default all)")  # fmt: skip
     ap.add_argument("--no-hall", action="store_true", help="skip the 100-drone hall")
     a = ap.parse_args(argv)
     csv_path = a.data / "ccbs" / "reference_results.csv"
