@@ -186,20 +186,21 @@ def main(argv: list[str] | None = None) -> int:
         planners.solve(g, [(0, 0), (2, 2)], [(2, 2), (0, 0)], algorithm=algorithm, w=1.1)
     t0 = time.perf_counter()
     table, problems, goal_met = [], [], True
+    algos = [x for x in ALGORITHMS if not a.algorithms or x[0] in a.algorithms]
     for name in maps:
-        res = sweep(name, a.data, ref, step, a.cap, limit, ALGORITHMS)
+        res = sweep(name, a.data, ref, step, a.cap, limit, algos)
         rmax = reference_max(ref, name)
-        cells = "".join(f" {res[lab][0]:>11d}" for lab, *_ in ALGORITHMS)
-        e11 = res["eccbs-1.1"][0]
+        cells = "".join(f" {res[lab][0]:>11d}" for lab, *_ in algos)
+        e11 = res["eccbs-1.1"][0] if "eccbs-1.1" in res else 0
         met = e11 >= 2 * rmax
         goal_met &= met
         table.append(
             f"{name:24s} {rmax:>9d}{cells}   {e11 / max(rmax, 1):4.1f}x {'yes' if met else 'no'}"
         )
-        for lab, *_ in ALGORITHMS:
+        for lab, *_ in algos:
             problems += res[lab][2]
     head = f"{'map (k = 3, task 1)':24s} {'reference':>9s}" + "".join(
-        f" {lab:>11s}" for lab, *_ in ALGORITHMS) + "   eccbs-1.1 / reference, >= 2x"  # fmt: skip
+        f" {lab:>11s}" for lab, *_ in algos) + "   eccbs-1.1 / reference, >= 2x"  # fmt: skip
     print(f"most agents solved within {limit:g} s (steps of {step}); reference: its "
           "recorded optimal maximum (full configuration)")  # fmt: skip
     print(head)
