@@ -10,6 +10,10 @@ machine, so the ratio is a yardstick, not a measurement of both in one run.
     python benchmarks/ccbs_reference.py                # all rows, 30 s limit
     python benchmarks/ccbs_reference.py --quick        # rows the reference solved < 0.05 s
     python benchmarks/ccbs_reference.py --sets empty-16-16 --config full --csv out.csv
+    python benchmarks/ccbs_reference.py --data /path/to/shared/data   # data elsewhere
+
+Without the reference data (``../shared/data/ccbs`` beside the repository, or ``--data``)
+it says where it looked and exits with status 2.
 """
 
 from __future__ import annotations
@@ -48,7 +52,7 @@ def run_row(row: dict, time_limit: float, branching: str) -> dict:
     tasks = planners.load_task(DATA / key / row["task"], int(row["n_agents"]))
     k = int(row["connectedness"]) if row["connectedness"] else 2
     t0 = time.perf_counter()
-    res = planners.ccbs(
+    res = planners.solve(
         world,
         [t.start for t in tasks],
         [t.goal for t in tasks],
@@ -129,11 +133,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--branching", choices=("stay", "delta", "reference"), default="stay")
     ap.add_argument("--jobs", type=int, default=1, help="parallel processes (timings get noisier)")
     ap.add_argument("--csv", help="write per-row results here")
+    ap.add_argument("--data", type=Path, help="the shared data folder (default ../shared/data)")
     a = ap.parse_args(argv)
+    global DATA
+    if a.data is not None:
+        DATA = a.data / "ccbs"
     path = DATA / "reference_results.csv"
     if not path.is_file():
-        print(f"skipped: reference results not found at {path}")
-        return 0
+        print(f"error: the reference results are not at {path}: this benchmark needs the CCBS "
+              "reference data (../shared/data/ccbs beside the repository, or --data DIR)",
+              file=sys.stderr)  # fmt: skip
+        return 2
     rows = list(csv.DictReader(path.open()))
     if a.sets:
         rows = [r for r in rows if r["set"] in a.sets]
@@ -145,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     import planners
 
     g = planners.Grid(__import__("numpy").zeros((3, 3), dtype=bool))
-    planners.ccbs(g, [(0, 0), (2, 2)], [(2, 2), (0, 0)])
+    planners.solve(g, [(0, 0), (2, 2)], [(2, 2), (0, 0)])
     results: list[dict] = []
     t0 = time.perf_counter()
     if a.jobs > 1:
