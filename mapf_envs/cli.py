@@ -203,6 +203,9 @@ def _plan(a: argparse.Namespace) -> int:
     else:
         config = planners.CCBSConfig(**overrides)
     load_s = time.perf_counter() - t_load
+    from mapf_envs.compile_notice import notice
+
+    notice("plan")
     result = planners.solve(
         world,
         [t.start for t in tasks],
