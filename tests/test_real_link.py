@@ -105,8 +105,10 @@ def test_swarm_connects_three_drones_with_cache(world, tmp_path):
     with Swarm(uris, factory=factory) as swarm, time_passing(world):
         pos = swarm.get_estimated_positions()
         assert set(pos) == set(uris)
+        # the Loco estimate (0.1 m 3D noise) at an instant set by the wall clock: each drone
+        # must report its own start, which are 0.5 m apart
         for k, u in enumerate(uris):
-            assert abs(pos[u].x - STARTS[k, 0]) < 0.1
+            assert abs(pos[u].x - STARTS[k, 0]) < 0.2
         swarm.reset_estimators()  # cflib's own Kalman wait, against the simulated variances
 
 
