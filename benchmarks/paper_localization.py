@@ -23,8 +23,10 @@ the paper's figures (its Table: BHL 0.644 / 0.223, BLL 0.662 / 0.241, VLL 0.601 
 from __future__ import annotations
 
 import argparse
+import subprocess
 import sys
 import time
+from pathlib import Path
 
 from controllers import PAPER_METHODS
 from controllers.bench import summarize, sweep
@@ -100,6 +102,9 @@ def main() -> None:
     ap.add_argument("--physics", choices=("numpy", "pybullet"), default="numpy")
     ap.add_argument("--localization", action="append", metavar="NAME",
                     help=f"repeatable (default: {', '.join(LOCALIZATIONS)})")  # fmt: skip
+    ap.add_argument("--maps", type=Path, metavar="DIR",
+                    help="also draw the estimate's error maps over the arena into DIR "
+                         "(benchmarks/localization_maps.py)")  # fmt: skip
     a = ap.parse_args()
     locs = tuple(a.localization or LOCALIZATIONS)
     t0 = time.perf_counter()
@@ -112,6 +117,9 @@ def main() -> None:
     print(f"\n({time.perf_counter() - t0:.0f} s wall in all; errors in m: 'max' and 'avg' the "
           f"mean over runs and agents of each agent's max and time-averaged |estimate - plan|, "
           f"'worst' the largest max, 'true' against the true position)")  # fmt: skip
+    if a.maps is not None:
+        maps = Path(__file__).with_name("localization_maps.py")
+        subprocess.run([sys.executable, str(maps), "--out", str(a.maps)], check=True)
 
 
 if __name__ == "__main__":

@@ -178,11 +178,12 @@ def test_the_low_corridor_forces_a_vertical_crossing():
     assert np.any(both & (dz >= 0.75))
 
 
-def test_a_swarm_hall_flies_a_few_steps():
-    env = mapf_envs.parallel_env(scenario="hall-16", physics="numpy", start="hover", max_cycles=3)
+@pytest.mark.parametrize("name", HALLS)
+def test_every_hall_flies_its_plan_for_a_while(name):
+    env = mapf_envs.parallel_env(scenario=name, physics="numpy", start="hover", max_cycles=25)
     obs, _ = env.reset(seed=0)
-    assert len(obs) == 16
-    for _ in range(3):
-        actions = {a: env.action_space(a).sample() * 0 for a in env.agents}
-        obs, *_ = env.step(actions)
+    assert len(obs) == len(get_scenario(name).starts)
+    while env.agents:
+        obs, _, _, _, infos = env.step(env.unwrapped.reference_actions())
+    assert not any(info["crashed"] for info in infos.values()), name
     env.close()
