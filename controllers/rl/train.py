@@ -364,7 +364,8 @@ def train(cfg: TrainConfig) -> TrainResult:
 
         def _on_training_end(self) -> None:
             if self.bar is not None:
-                self.bar.n = min(self.num_timesteps, cfg.steps)
+                self.bar.total = max(self.bar.total, self.num_timesteps)
+                self.bar.n = self.num_timesteps
                 self.bar.close()
 
     run_eval(0)
