@@ -6,7 +6,7 @@ to switch one aerodynamic effect off. The numba kernels never see these dataclas
 receive the flat float64 vector of :meth:`CrazyflieParams.pack` indexed by the ``P_*``
 constants below, so the kernels stay free of Python objects.
 
-Sources (see ``/work/shared/reference/crazyflie.md``): cf2x.urdf of gym-pybullet-drones
+Sources (see the project's reference notes on the Crazyflie 2.1): cf2x.urdf of gym-pybullet-drones
 (mass, arm, inertia, kf, km, prop radius, drag, collision cylinder), the crazyflie firmware
 (PWM to force ``(pwm / 65535) * 0.12 N`` per motor). With that PWM mapping the hover PWM
 for 0.027 kg is ``0.027 * 9.81 / 4 / 0.12 * 65535 = 36163``, next to the firmware's

@@ -1,6 +1,6 @@
 """Numba rigid-body physics of the Crazyflie fleet (the ``physics="numpy"`` backend).
 
-Force model (``/work/shared/reference/crazyflie.md``), per drone and physics step ``dt``:
+Force model (the project's reference notes on the Crazyflie 2.1), per drone and physics step ``dt``:
 
 1. motors: rotor speed ``w`` follows the commanded speed with a first-order lag
    (``motor_tau``), discretized exactly: ``w += (w_cmd - w) (1 - exp(-dt / tau))``;
