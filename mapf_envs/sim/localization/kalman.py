@@ -267,17 +267,25 @@ def scalar_update(S, P, upd, h, error, std):
     hph = 0.0
     for i in range(STATE_DIM):
         hph += h[i] * pht[i]
-    hphr = hph + r
-    K = pht / hphr
+    K = np.empty(STATE_DIM)
+    _apply_gain(S, P, upd, pht, hph + r, error, K)
+    return K
+
+
+@njit(cache=True, inline="always")  # on the per-measurement path: no call
+def _apply_gain(S, P, upd, pht, hphr, error, K):
+    """The tail of every scalar update: gain ``K = pht / hphr`` (written into ``K`` (9,)),
+    ``S += K error`` and the expanded Joseph form
+    ``(I-Kh) P (I-Kh)^T + r K K^T = P - K pht^T - pht K^T + hphr K K^T`` (P symmetric), then
+    the firmware's symmetrise-and-bound loop; ``pht = P h`` (9,), ``hphr = h P h + R``."""
     for i in range(STATE_DIM):
+        K[i] = pht[i] / hphr
         S[i] += K[i] * error
-    # (I-Kh) P (I-Kh)^T + r K K^T = P - K pht^T - pht K^T + (hph + r) K K^T   (P symmetric)
     for i in range(STATE_DIM):
         for j in range(STATE_DIM):
             P[i, j] += -K[i] * pht[j] - pht[i] * K[j] + hphr * K[i] * K[j]
     _bound_symmetric(P)
     upd[0] = 1
-    return K
 
 
 WORK = 2 * STATE_DIM
@@ -295,15 +303,7 @@ def _update_xyz(S, P, upd, hx, hy, hz, error, std, work):
     for i in range(STATE_DIM):
         pht[i] = P[i, IX] * hx + P[i, IY] * hy + P[i, IZ] * hz
     hph = hx * pht[IX] + hy * pht[IY] + hz * pht[IZ]
-    hphr = hph + r
-    for i in range(STATE_DIM):
-        K[i] = pht[i] / hphr
-        S[i] += K[i] * error
-    for i in range(STATE_DIM):
-        for j in range(STATE_DIM):
-            P[i, j] += -K[i] * pht[j] - pht[i] * K[j] + hphr * K[i] * K[j]
-    _bound_symmetric(P)
-    upd[0] = 1
+    _apply_gain(S, P, upd, pht, hph + r, error, K)
 
 
 @njit(cache=True)
@@ -411,15 +411,7 @@ def _update_unit(S, P, upd, idx, error, std, work):
     K = work[STATE_DIM:]
     for i in range(STATE_DIM):
         pht[i] = P[i, idx]
-    hphr = pht[idx] + r
-    for i in range(STATE_DIM):
-        K[i] = pht[i] / hphr
-        S[i] += K[i] * error
-    for i in range(STATE_DIM):
-        for j in range(STATE_DIM):
-            P[i, j] += -K[i] * pht[j] - pht[i] * K[j] + hphr * K[i] * K[j]
-    _bound_symmetric(P)
-    upd[0] = 1
+    _apply_gain(S, P, upd, pht, pht[idx] + r, error, K)
 
 
 @njit(cache=True)
