@@ -65,6 +65,7 @@ def run_row(row: dict, time_limit: float, branching: str) -> dict:
         "ours_status": res.status,
         "ours_soc": res.sum_of_costs,
         "ours_runtime_s": res.stats.runtime_s,
+        "ours_search_s": res.stats.search_s,
         "ours_wall_s": wall,
         "ours_hl_expanded": res.stats.hl_expanded,
     }
@@ -91,7 +92,7 @@ def summarise(results: list[dict]) -> str:
         extra = [r for r in ours_solved if r["solved"] != "true"]
         both = [r for r in ref_solved if r["ours_status"] == "solved"]
         mism = [r for r in both if not _cost_matches(r["ours_soc"], float(r["soc"]))]
-        ratios = [r["ours_runtime_s"] / max(float(r["runtime_s"]), 1e-6) for r in both]
+        ratios = [_ratio(r) for r in both]
         all_ratios += ratios
         med = statistics.median(ratios) if ratios else math.nan
         lines.append(
@@ -107,8 +108,10 @@ def summarise(results: list[dict]) -> str:
         f"{'ALL':24s} {'':>2s} {'':8s} {tot['ref'] - tot['missed']:>7d} / {tot['ref']:<6d} "
         f"{tot['extra']:>5d} {tot['mism']:>8d} {med_all:>24.2f}"
     )
+    lines += _distribution(results)
     lines.append(
-        "target: every row the reference solved, no cost mismatch, median runtime ratio <= 2"
+        "target: every row the reference solved, within half the time limit, no cost "
+        "mismatch, median search time ratio <= 1.0"
     )
     for r in results:
         if r["solved"] == "true" and r["ours_status"] != "solved":
@@ -122,6 +125,49 @@ def summarise(results: list[dict]) -> str:
                 f"ours {r['ours_soc']:.9f} reference {float(r['soc']):.9f}"
             )
     return "\n".join(lines)
+
+
+def _ratio(r: dict) -> float:
+    """Our search time over the reference's recorded runtime (which, like ``search_s``,
+    starts after its heuristic tables are built)."""
+    return r["ours_search_s"] / max(float(r["runtime_s"]), 1e-6)
+
+
+def _quantiles(xs: list[float]) -> str:
+    if not xs:
+        return "-"
+    q = statistics.quantiles(xs, n=20, method="inclusive") if len(xs) > 1 else xs * 19
+    pick = {"min": min(xs), "p10": q[1], "p25": q[4], "median": statistics.median(xs),
+            "p75": q[14], "p90": q[17], "max": max(xs)}  # fmt: skip
+    return "  ".join(f"{k} {v:.2f}" for k, v in pick.items())
+
+
+def _distribution(results: list[dict]) -> list[str]:
+    """The ratio distribution, the whole-call ratio, node counts and the slowest rows."""
+    both = [r for r in results if r["solved"] == "true" and r["ours_status"] == "solved"]
+    if not both:
+        return []
+    search = [_ratio(r) for r in both]
+    call = [r["ours_runtime_s"] / max(float(r["runtime_s"]), 1e-6) for r in both]
+    # the reference counts the root as one expansion; we count splits
+    nodes = [
+        (r["ours_hl_expanded"] + 1) / max(int(r["hl_expanded"]), 1)
+        for r in both
+        if r["hl_expanded"] not in ("", None)
+    ]
+    out = [
+        f"search time / reference ({len(both)} rows): {_quantiles(search)}",
+        f"whole call / reference (graph build and distance tables too): {_quantiles(call)}",
+        f"high-level expansions / reference's (root counted as one): {_quantiles(nodes)}",
+        f"rows over 1x: {sum(x > 1.0 for x in search)}; slowest searches:",
+    ]
+    for r in sorted(both, key=lambda r: -r["ours_search_s"])[:5]:
+        out.append(
+            f"  {r['set']} n={r['n_agents']} k={r['connectedness'] or '-'} {r['config']}: "
+            f"{r['ours_search_s']:.2f} s (reference {float(r['runtime_s']):.2f} s), nodes "
+            f"{r['ours_hl_expanded']} (reference {r['hl_expanded']})"
+        )
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

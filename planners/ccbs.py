@@ -141,7 +141,11 @@ class CCBSConfig:
 @dataclass
 class SearchStats:
     """CCBS search counters: high-level nodes expanded and generated, low-level (SIPP) searches and
-    their expansions, conflicts split as cardinal or semi-cardinal, and the runtime (s)."""
+    their expansions, conflicts split as cardinal or semi-cardinal, and two clocks (s):
+    ``runtime_s`` the whole call (checking the input, building the search graph and the
+    distance tables, searching), ``search_s`` the search alone, after those tables exist
+    (what the reference CCBS reports as its runtime: it computes its heuristic tables
+    before starting its clock)."""
 
     hl_expanded: int = 0
     hl_generated: int = 0
@@ -150,6 +154,7 @@ class SearchStats:
     cardinal_solved: int = 0
     semicardinal_solved: int = 0
     runtime_s: float = 0.0
+    search_s: float = 0.0
 
 
 @dataclass

@@ -78,6 +78,7 @@ def solve(
     except TimeLimitReached:
         stats = SearchStats(runtime_s=time.perf_counter() - t_call)
         return CCBSResult("time_limit", None, None, stats, math.nan, algorithm)
+    t_search = time.perf_counter()
     if algorithm == "ccbs" and anytime:
         from planners.eccbs import anytime_search
 
@@ -94,6 +95,8 @@ def solve(
         from planners.pp import search as pp_search
 
         result = pp_search(problem, config, anytime=anytime, seed=seed)
-    result.stats.runtime_s = time.perf_counter() - t_call
+    t_end = time.perf_counter()
+    result.stats.runtime_s = t_end - t_call
+    result.stats.search_s = t_end - t_search
     result.algorithm = algorithm
     return result
