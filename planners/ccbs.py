@@ -56,8 +56,6 @@ import numpy as np
 from planners.conflicts import (
     C_A1,
     C_A2,
-    C_I1,
-    C_I2,
     C_KIND,
     C_OVER,
     N_CONFLICT_FIELDS,
@@ -68,12 +66,12 @@ from planners.conflicts import (
 )
 from planners.constraints import (
     NO_CONSTRAINTS,
-    POSITIVE,
     Branching,
     add_landmark,
     as_positive,
+    departs_within,
+    n_positive,
     negative_rows,
-    satisfies,
 )
 from planners.geometry import (
     EPS,
@@ -84,9 +82,17 @@ from planners.geometry import (
     path_box,
 )
 from planners.graph import Graph, Grid, Roadmap
+from planners.jitcache import njit
 from planners.plan import Plan
 from planners.problem import Problem, TimeLimitReached, build_problem
-from planners.sipp import Path, sipp
+from planners.sipp import Path
+
+#: the conflict kinds as plain ints (comparing a table's floats with an IntEnum member
+#: takes microseconds, which the high level would pay on every node)
+_UNCLASSIFIED = int(ConflictKind.UNCLASSIFIED)
+_NON_CARDINAL = int(ConflictKind.NON_CARDINAL)
+_SEMI_CARDINAL = int(ConflictKind.SEMI_CARDINAL)
+_CARDINAL = int(ConflictKind.CARDINAL)
 
 
 class Heuristic(IntEnum):
@@ -264,15 +270,27 @@ class _PathArena:
             self.lens = np.concatenate((self.lens, np.empty_like(self.lens)))
             self.boxes = np.concatenate((self.boxes, np.empty_like(self.boxes)))
         pid = self.count
-        self.pos[self.size : self.size + k] = path.pos
-        self.times[self.size : self.size + k] = path.times
-        self.offs[pid] = self.size
-        self.lens[pid] = k
-        path_box(self.pos, self.size, k, self.boxes[pid])
+        _arena_put(self.pos, self.times, self.offs, self.lens, self.boxes, self.size, pid,
+                   path.pos, path.times)  # fmt: skip
         self.size += k
         self.count += 1
         path.pid = pid
         return pid
+
+
+@njit(cache=True)
+def _arena_put(pos, times, offs, lens, boxes, size, pid, p, t):
+    """Copy path ``pid`` (positions p, times t) into the arena rows from ``size`` on and
+    record its offset, length and bounding box."""
+    k = t.shape[0]
+    for r in range(k):
+        pos[size + r, 0] = p[r, 0]
+        pos[size + r, 1] = p[r, 1]
+        pos[size + r, 2] = p[r, 2]
+        times[size + r] = t[r]
+    offs[pid] = size
+    lens[pid] = k
+    path_box(pos, size, k, boxes[pid])
 
 
 class CCBS:
@@ -289,24 +307,19 @@ class CCBS:
         self.branching = int(config.branching)
         #: the largest f popped from OPEN so far: a lower bound on the optimal sum of costs
         self.lower_bound = 0.0
+        self._low_level = [problem.low_level(a) for a in range(problem.n)]
+        self._hlh = int(config.hlh_type)
+        #: the kind new conflicts get (cardinal mode classifies them when their node is popped)
+        self._fresh = _UNCLASSIFIED if config.use_cardinal else _NON_CARDINAL
 
     # ------------------------------------------------------------- low level
     def _plan(self, agent: int, constraints: np.ndarray) -> Path:
         if time.perf_counter() > self.deadline:
             raise TimeLimitReached
-        p = self.p
-        path = sipp(
-            p.graphs[agent],
-            p.dists[agent],
-            p.starts[agent],
-            p.goals[agent],
-            constraints,
-            p.speeds[agent],
-            p.workspaces[agent],
-        )
-        self.stats.ll_searches += 1
-        self.stats.ll_expanded += path.expanded
-        path.pos = self.p.graphs[agent].coords[path.vertices]
+        path = self._low_level[agent](constraints)
+        stats = self.stats
+        stats.ll_searches += 1
+        stats.ll_expanded += path.expanded
         return path
 
     def _replan(self, node: _Node, agent: int, constraints: np.ndarray) -> Path:
@@ -323,17 +336,12 @@ class CCBS:
             ia, ib = first_conflict(pa.pos, pa.times, pb.pos, pb.times, R, H)
             if ia >= 0:
                 t = min(float(pa.times[ia]), float(pb.times[ib]))
-                kind = (
-                    ConflictKind.UNCLASSIFIED
-                    if self.cfg.use_cardinal
-                    else ConflictKind.NON_CARDINAL
-                )
-                rows.append((a, b, ia, ib, t, int(kind), 0.0))
+                rows.append((a, b, ia, ib, t, self._fresh, 0.0))
         return np.array(rows, dtype=float).reshape(-1, N_CONFLICT_FIELDS)
 
     def _info(self, node: _Node, row: np.ndarray) -> _ConflictInfo:
         """The conflict's negative constraints (computed once per pair of paths)."""
-        a1, a2, i1, i2 = int(row[C_A1]), int(row[C_A2]), int(row[C_I1]), int(row[C_I2])
+        a1, a2, i1, i2 = [int(x) for x in row[:4].tolist()]  # columns C_A1, C_A2, C_I1, C_I2
         key = (int(node.pids[a1]), int(node.pids[a2]))
         info = self.info.get(key)
         if info is None:
@@ -366,23 +374,24 @@ class CCBS:
         d1, d2 = costs
         if math.isinf(d1) and math.isinf(d2):
             return False
-        kind, over = ConflictKind.NON_CARDINAL, 0.0
+        kind, over = _NON_CARDINAL, 0.0
         if math.isinf(d1) or math.isinf(d2):
-            kind, over = ConflictKind.CARDINAL, (d2 if math.isinf(d1) else d1)
+            kind, over = _CARDINAL, (d2 if math.isinf(d1) else d1)
         elif d1 > EPS and d2 > EPS:
-            kind, over = ConflictKind.CARDINAL, min(d1, d2)
+            kind, over = _CARDINAL, min(d1, d2)
         elif d1 > EPS or d2 > EPS:
-            kind = ConflictKind.SEMI_CARDINAL
-        row[C_KIND] = int(kind)
+            kind = _SEMI_CARDINAL
+        row[C_KIND] = kind
         row[C_OVER] = over
         return True
 
     def _heuristic(self, table: np.ndarray) -> float:
-        if self.cfg.hlh_type == Heuristic.NONE or len(table) == 0:
+        hlh = self._hlh
+        if hlh == 0 or len(table) == 0:
             return 0.0
-        if self.cfg.hlh_type == Heuristic.GREEDY_MATCHING:
+        if hlh == 2:
             return greedy_cardinal_bound(table, self.p.n)
-        card = table[(table[:, C_KIND] == ConflictKind.CARDINAL) & (table[:, C_OVER] > 0.0)]
+        card = table[(table[:, C_KIND] == _CARDINAL) & (table[:, C_OVER] > 0.0)]
         if len(card) == 0:
             return 0.0
         from scipy.optimize import linprog
@@ -483,10 +492,10 @@ class CCBS:
                 return CCBSResult("solved", plan, node.paths, self.stats, lb)
             self.stats.hl_expanded += 1
             r = choose_conflict(node.table)
-            kind = node.table[r, C_KIND]
-            if kind == ConflictKind.CARDINAL:
+            kind = int(node.table[r, C_KIND])
+            if kind == _CARDINAL:
                 self.stats.cardinal_solved += 1
-            elif kind == ConflictKind.SEMI_CARDINAL:
+            elif kind == _SEMI_CARDINAL:
                 self.stats.semicardinal_solved += 1
             for child in self._children(node, r):
                 push(child)
@@ -498,25 +507,23 @@ class CCBS:
         row = node.table[r]
         info = self._info(node, row)
         neg = info.neg
-        agents = (int(row[C_A1]), int(row[C_A2]))
-        acts = (int(row[C_I1]), int(row[C_I2]))
+        a1, a2, i1, i2 = [int(x) for x in row[:4].tolist()]  # columns C_A1, C_A2, C_I1, C_I2
+        agents = (a1, a2)
         positives: list[np.ndarray | None] = [None, None]
         if self.cfg.use_disjoint_splitting:
-            n_pos = [int(np.count_nonzero(node.arrs[a][:, POSITIVE])) for a in agents]
-            moves = [
-                paths[a].vertices[i] != paths[a].vertices[min(i + 1, len(paths[a].vertices) - 1)]
-                for a, i in zip(agents, acts)
-            ]
+            v1, v2 = paths[a1].vertices, paths[a2].vertices
+            moves1 = v1[i1] != v1[min(i1 + 1, len(v1) - 1)]
+            moves2 = v2[i2] != v2[min(i2 + 1, len(v2) - 1)]
             # the other side gets the first negative constraint made positive
-            if moves[0] and n_pos[1] > n_pos[0]:
+            if moves1 and n_positive(node.arrs[a2]) > n_positive(node.arrs[a1]):
                 positives[1] = as_positive(neg[0][0])
-            elif moves[1]:
+            elif moves2:
                 positives[0] = as_positive(neg[1][0])
-            elif moves[0]:
+            elif moves1:
                 positives[1] = as_positive(neg[0][0])
-        fresh = ConflictKind.UNCLASSIFIED if self.cfg.use_cardinal else ConflictKind.NON_CARDINAL
-        fresh_kind = int(fresh)
+        fresh_kind = self._fresh
         arena = self.arena
+        extent_r, extent_h = self.p.extent_r, self.p.extent_h
         children = []
         for side in (0, 1):
             agent = agents[side]
@@ -535,7 +542,9 @@ class CCBS:
             positive = positives[side]
             if positive is not None:
                 pa = int(positive[0])
-                if not satisfies(paths[pa], positive):
+                pp = paths[pa]
+                if not departs_within(pp.vertices, pp.times, int(positive[1]), int(positive[2]),
+                                      positive[3], positive[4]):  # fmt: skip
                     continue
                 merged = add_landmark(arrs[pa], positive)
                 n_new += len(merged) - len(arrs[pa])
@@ -543,22 +552,13 @@ class CCBS:
             new_paths = list(paths)
             new_paths[agent] = path
             pids = node.pids.copy()
-            pids[agent] = arena.add(path)
+            new_pid = arena.add(path)
+            pids[agent] = new_pid
             table, n_kept = child_conflicts(
-                node.table,
-                agent,
-                node.pids[agent],
-                pids[agent],
-                pids,
-                arena.pos,
-                arena.times,
-                arena.offs,
-                arena.lens,
-                arena.boxes,
-                self.p.extent_r[agent],
-                self.p.extent_h[agent],
+                node.table, agent, node.pids[agent], new_pid, pids, arena.pos, arena.times,
+                arena.offs, arena.lens, arena.boxes, extent_r[agent], extent_h[agent],
                 fresh_kind,
-            )
+            )  # fmt: skip
             child = _Node(
                 new_paths,
                 pids,
@@ -567,12 +567,12 @@ class CCBS:
                 table,
                 0.0,
                 node.n_cons + n_new,
-                len(table) if fresh == ConflictKind.NON_CARDINAL else n_kept,
+                len(table) if fresh_kind == _NON_CARDINAL else n_kept,
             )
             # until its new conflicts are classified, the parent's bound holds for the
             # child: its cost, plus the heuristic of the conflicts it inherits (the
             # conflicts are the inherited ones followed by the pending new ones)
-            child.h = self._heuristic(table[:n_kept])
+            child.h = self._heuristic(table[:n_kept]) if n_kept else 0.0
             children.append(child)
         return children
 
@@ -582,8 +582,13 @@ class CCBS:
 
 def paths_to_plan(problem: Problem, paths: list[Path]) -> Plan:
     """The Plan of one path per agent (waypoints: time, then the vertex position)."""
-    wps = tuple(np.column_stack([path.times, path.pos]) for path in paths)
-    return Plan(tuple(problem.names), wps, tuple(problem.shapes))
+    wps = []
+    for path in paths:
+        wp = np.empty((len(path.times), 4))
+        wp[:, 0] = path.times
+        wp[:, 1:] = path.pos
+        wps.append(wp)
+    return Plan.from_search(tuple(problem.names), tuple(wps), tuple(problem.shapes))
 
 
 def search(problem: Problem, config: CCBSConfig | None = None) -> CCBSResult:

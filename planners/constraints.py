@@ -189,6 +189,34 @@ def as_positive(row: np.ndarray) -> np.ndarray:
     return out
 
 
+#: what :func:`landmark_slot` says of a new positive row: add it, or leave it out
+APPEND, LEAVE_OUT = -1, -2
+
+
+@njit(cache=True)
+def landmark_slot(arr, new):
+    """Where the positive row ``new`` goes in the constraint array ``arr`` so that its
+    landmarks stay exact for SIPP (see :func:`add_landmark`): APPEND, LEAVE_OUT, or the
+    index of the row it replaces."""
+    t1 = new[3]
+    t2 = new[4]
+    hit = -1
+    n_hit = 0
+    for r in range(arr.shape[0]):
+        if arr[r, 5] != 0.0 and arr[r, 1] != arr[r, 2]:
+            if max(arr[r, 3], t1) <= min(arr[r, 4], t2) + EPS:
+                hit = r
+                n_hit += 1
+    if n_hit == 0:
+        return -1
+    if n_hit == 1 and arr[hit, 1] == new[1] and arr[hit, 2] == new[2]:
+        if t1 - EPS <= arr[hit, 3] and arr[hit, 4] <= t2 + EPS:
+            return -2  # the old window is inside the new one: new adds nothing
+        if arr[hit, 3] - EPS <= t1 and t2 <= arr[hit, 4] + EPS:
+            return hit  # the new window is inside the old one: the old is implied
+    return -2
+
+
 def add_landmark(arr: np.ndarray, new: np.ndarray) -> np.ndarray:
     """An agent's constraint array with the positive row ``new`` added where that keeps
     its landmarks exact for SIPP, which meets them one after another in window order
@@ -200,29 +228,35 @@ def add_landmark(arr: np.ndarray, new: np.ndarray) -> np.ndarray:
     could be met in either order, or by one move, which the ordered search does not see;
     then ``new`` is left out. Leaving out a disjoint-splitting positive keeps the split
     sound (the child only loses pruning), so the search stays optimal."""
-    t1, t2 = new[T1], new[T2]
-    overlapping = np.flatnonzero(
-        (arr[:, POSITIVE] != 0.0)
-        & (arr[:, U] != arr[:, V])
-        & (np.maximum(arr[:, T1], t1) <= np.minimum(arr[:, T2], t2) + EPS)
-    )
-    if len(overlapping) == 0:
+    slot = landmark_slot(arr, new)
+    if slot == LEAVE_OUT:
+        return arr
+    if slot == APPEND:
         return np.concatenate((arr, new[None]))
-    if len(overlapping) == 1:
-        i = int(overlapping[0])
-        old = arr[i]
-        if old[U] == new[U] and old[V] == new[V]:
-            if t1 - EPS <= old[T1] and old[T2] <= t2 + EPS:
-                return arr  # old is inside new: new adds nothing
-            if old[T1] - EPS <= t1 and t2 <= old[T2] + EPS:
-                # new is inside old: old is implied
-                return np.concatenate((arr[:i], arr[i + 1 :], new[None]))
-    return arr
+    return np.concatenate((arr[:slot], arr[slot + 1 :], new[None]))
+
+
+@njit(cache=True)
+def departs_within(vertices, times, u, v, t1, t2):
+    """Whether a path (vertices, times; waits are explicit nodes, so a move departs at its
+    node's time) starts the move u -> v at a time in [t1 - EPS, t2)."""
+    for i in range(vertices.shape[0] - 1):
+        if vertices[i] == u and vertices[i + 1] == v and t1 - EPS <= times[i] < t2:
+            return True
+    return False
+
+
+@njit(cache=True)
+def n_positive(arr):
+    """The number of positive rows of a constraint array."""
+    n = 0
+    for r in range(arr.shape[0]):
+        if arr[r, 5] != 0.0:
+            n += 1
+    return n
 
 
 def satisfies(path: Path, positive: np.ndarray) -> bool:
     """Whether the path starts the positive constraint's move inside its window."""
-    v, t = path.vertices, path.times
-    # waits are explicit nodes, so a move departs at its node's time
-    dep = t[:-1][(v[:-1] == positive[U]) & (v[1:] == positive[V])]
-    return bool(np.any((positive[T1] - EPS <= dep) & (dep < positive[T2])))
+    return bool(departs_within(path.vertices, path.times, int(positive[U]), int(positive[V]),
+                               float(positive[T1]), float(positive[T2])))  # fmt: skip

@@ -56,6 +56,28 @@ class Plan:
         object.__setattr__(self, "shapes", tuple(self.shapes))
 
     @classmethod
+    def from_search(
+        cls, agents: tuple[str, ...], waypoints: tuple[np.ndarray, ...], shapes: tuple[Shape, ...]
+    ) -> Plan:
+        """A plan from arrays a search built itself: (K_i, 4) float ``(t, x, y, z)``
+        waypoints (s, m), finite and in time order by construction, so they are taken as
+        they are (made read-only, not copied or checked again). Anything read from outside
+        goes through the checking constructor."""
+        if not len(agents) == len(waypoints) == len(shapes):
+            raise ValueError(
+                f"plan: {len(agents)} agents, {len(waypoints)} waypoint arrays and "
+                f"{len(shapes)} shapes: they must be equal"
+            )
+        plan = object.__new__(cls)
+        for wp in waypoints:
+            wp.setflags(write=False)
+        object.__setattr__(plan, "agents", tuple(agents))
+        object.__setattr__(plan, "waypoints", tuple(waypoints))
+        object.__setattr__(plan, "shapes", tuple(shapes))
+        object.__setattr__(plan, "meta", {})
+        return plan
+
+    @classmethod
     def from_arrays(
         cls,
         waypoints: Sequence[np.ndarray],

@@ -31,7 +31,7 @@ from planners.geometry import INF, offset_interval, static_window
 from planners.graph import Graph
 from planners.jitcache import njit
 from planners.problem import Problem, TimeLimitReached
-from planners.sipp import Path, sipp
+from planners.sipp import Path
 
 #: how many orders prioritized planning tries before it gives up (without ``anytime``)
 MAX_ORDERS = 200
@@ -162,18 +162,7 @@ def _row(out, r, u, v, t1, t2, e):
 def plan_agent(problem: Problem, agent: int, constraints: np.ndarray) -> Path:
     """SIPP for one agent of the problem under a constraint array; ``pos`` filled in."""
     problem.check_time()
-    path = sipp(
-        problem.graphs[agent],
-        problem.dists[agent],
-        problem.starts[agent],
-        problem.goals[agent],
-        constraints,
-        problem.speeds[agent],
-        problem.workspaces[agent],
-    )
-    if math.isfinite(path.cost):
-        path.pos = problem.graphs[agent].coords[path.vertices]
-    return path
+    return problem.low_level(agent)(constraints)
 
 
 def avoiding(problem: Problem, res: Reservations, agent: int, others) -> np.ndarray:

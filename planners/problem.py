@@ -17,7 +17,7 @@ import numpy as np
 
 from planners.geometry import Shape, pair_extent
 from planners.graph import Graph, Grid, Roadmap, build_graph
-from planners.sipp import Distances, Workspace
+from planners.sipp import AgentSearch, Distances, Workspace
 
 #: default memory limit (bytes) for the search graph and the distance tables of one call;
 #: a larger world is refused up front with the estimate (pass ``memory_limit`` to change it)
@@ -86,6 +86,7 @@ class Problem:
         self.extent_h = np.ascontiguousarray(ext[:, :, 1])
         #: time.perf_counter() value after which the call gives up
         self.deadline = deadline
+        self._low_level: list[AgentSearch | None] = [None] * self.n
 
     def check_time(self) -> None:
         """Raise TimeLimitReached when the deadline has passed."""
@@ -95,6 +96,22 @@ class Problem:
     def distance_to_goal(self, agent: int) -> np.ndarray:
         """Travel distance (graph units) from every vertex to the agent's goal."""
         return self.dists[agent].to(self.goals[agent])
+
+    def low_level(self, agent: int) -> AgentSearch:
+        """The agent's SIPP search, bound to its graph, distance table, start, goal and
+        speed (built on first use): call it with a constraint array for a path."""
+        search = self._low_level[agent]
+        if search is None:
+            search = AgentSearch(
+                self.graphs[agent],
+                self.dists[agent],
+                self.starts[agent],
+                self.goals[agent],
+                self.speeds[agent],
+                self.workspaces[agent],
+            )
+            self._low_level[agent] = search
+        return search
 
     def path_lower_bound(self, agent: int) -> float:
         """The agent's shortest travel time without other agents (s)."""
@@ -124,6 +141,9 @@ def build_problem(
     names = list(agents) if agents is not None else [f"agent_{i}" for i in range(n)]
     if len(names) != n:
         raise ValueError(f"{who}: {n} agents but {len(names)} names")
+    if len(set(names)) != n:
+        twice = sorted({x for x in names if names.count(x) > 1})
+        raise ValueError(f"{who}: agent names must be unique, {', '.join(map(str, twice))} repeat")
     if isinstance(connectedness, bool) or not isinstance(connectedness, (int, np.integer)):
         raise ValueError(f"{who}: connectedness must be an integer, got {connectedness!r}")
     cell = world.cell_size if isinstance(world, Grid) else 1.0

@@ -51,7 +51,7 @@ from planners.jitcache import njit
 INF = math.inf
 
 
-@dataclass
+@dataclass(slots=True)
 class Path:
     """A single-agent path: vertices and arrival times; consecutive equal vertices are a
     wait. ``cost`` is the arrival time at the goal (inf when no path exists)."""
@@ -60,7 +60,7 @@ class Path:
     times: np.ndarray
     cost: float
     expanded: int = 0
-    #: node positions (K, 3), filled in by the caller that knows the graph
+    #: node positions (K, 3) (filled in by :class:`AgentSearch`; None on other paths)
     pos: np.ndarray | None = None
     #: the caller's id for the path, -1 until it gives one (CCBS: its row in a path arena)
     pid: int = -1
@@ -130,42 +130,70 @@ def sipp(
     move with nested windows the inner one implies the outer (one move meets both), so the
     outer is dropped. Overlapping windows otherwise raise ValueError, since either order
     (or one shared move) could meet them; CCBS only adds positives that keep to this."""
-    ws = workspace or Workspace(graph)
     arr = constraints if isinstance(constraints, np.ndarray) else constraint_array(constraints)
-    h_goal = dist.to(goal)
-    if not math.isfinite(h_goal[start]):
-        return Path(NO_PATH.vertices, NO_PATH.times, INF, 0)
-    status, r1, r2, found, verts, times, cost, expanded, best = _sipp_array(
-        arr,
-        graph.indptr,
-        graph.targets,
-        graph.lengths,
-        1.0 / speed,
-        h_goal,
-        start,
-        goal,
-        ws.v_slot,
-        ws.e_slot,
-        ws.best,
-        graph.coords,
-    )
-    ws.best = best
+    return AgentSearch(graph, dist, start, goal, speed, workspace)(arr)
+
+
+class AgentSearch:
+    """One agent's SIPP searches: what stays the same from one search to the next (its
+    graph, distance table to the goal, start, goal, speed and scratch arrays) bound once,
+    so that a search under a new constraint array is one compiled call. A CCBS search runs
+    thousands of them per agent."""
+
+    __slots__ = ("_graph", "_args", "_ws", "_start", "_goal", "_reachable")
+
+    def __init__(
+        self,
+        graph: Graph,
+        dist: Distances,
+        start: int,
+        goal: int,
+        speed: float = 1.0,
+        workspace: Workspace | None = None,
+    ) -> None:
+        ws = workspace or Workspace(graph)
+        h_goal = dist.to(goal)
+        self._graph = graph
+        self._ws = ws
+        self._start = int(start)
+        self._goal = int(goal)
+        self._reachable = bool(math.isfinite(h_goal[start]))
+        self._args = (graph.indptr, graph.targets, graph.lengths, 1.0 / speed, h_goal,
+                      self._start, self._goal, ws.v_slot, ws.e_slot)  # fmt: skip
+
+    def __call__(self, arr: np.ndarray) -> Path:
+        """The earliest-arrival path under the constraint array ``arr`` (see :func:`sipp`),
+        with ``pos`` filled in; cost inf when there is none."""
+        if not self._reachable:
+            return Path(NO_PATH.vertices, NO_PATH.times, INF, 0)
+        ws = self._ws
+        ip, tg, ln, inv_speed, h_goal, start, goal, v_slot, e_slot = self._args
+        status, r1, r2, found, verts, times, cost, expanded, best = _sipp_array(
+            arr, ip, tg, ln, inv_speed, h_goal, start, goal, v_slot, e_slot, ws.best,
+            self._graph.coords,
+        )  # fmt: skip
+        ws.best = best
+        if status > _NO_PATH:
+            _raise_bad_input(status, arr, r1, r2, goal)
+        if not found:
+            return Path(NO_PATH.vertices, NO_PATH.times, INF, int(expanded))
+        return Path(verts, times, float(cost), int(expanded), self._graph.coords[verts])
+
+
+def _raise_bad_input(status: int, arr: np.ndarray, r1: int, r2: int, goal: int) -> None:
+    """The ValueError for a kernel status that names bad constraint rows r1 (and r2)."""
     if status == _BAD_FINAL:
         raise ValueError(f"sipp: a final-arrival constraint names vertex {int(arr[r1, 1])}, "
                          f"not the agent's goal {goal}")  # fmt: skip
     if status == _BAD_STAY:
         raise ValueError(f"sipp: a stay constraint must be a negative one on a vertex (u == v), "
                          f"got {Constraint(*arr[r1])}")  # fmt: skip
-    if status == _OVERLAP:
-        a, b = arr[r1], arr[r2]
-        raise ValueError(
-            f"sipp: positive constraints on moves {int(a[1])}->{int(a[2])} [{a[3]}, {a[4]}] "
-            f"and {int(b[1])}->{int(b[2])} [{b[3]}, {b[4]}] have overlapping windows; they "
-            "must be disjoint unless one window of a move lies inside the other"
-        )
-    if not found:
-        return Path(NO_PATH.vertices, NO_PATH.times, INF, int(expanded))
-    return Path(verts, times, float(cost), int(expanded))
+    a, b = arr[r1], arr[r2]
+    raise ValueError(
+        f"sipp: positive constraints on moves {int(a[1])}->{int(a[2])} [{a[3]}, {a[4]}] "
+        f"and {int(b[1])}->{int(b[2])} [{b[3]}, {b[4]}] have overlapping windows; they "
+        "must be disjoint unless one window of a move lies inside the other"
+    )
 
 
 _OK, _NO_PATH, _BAD_FINAL, _OVERLAP, _BAD_STAY = 0, 1, 2, 3, 4
