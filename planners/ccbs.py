@@ -77,7 +77,6 @@ from planners.geometry import (
     EPS,
     INF,
     Shape,
-    conflict_geometry,
     first_conflict,
     path_box,
 )
@@ -221,7 +220,7 @@ class _ConflictInfo:
     cache: dict = field(default_factory=dict)
 
 
-@dataclass
+@dataclass(slots=True)
 class _Node:
     paths: list[Path]
     #: per agent, its path's id in the search's path arena
@@ -349,9 +348,9 @@ class CCBS:
             R, H = self.p.extent[a1][a2]
             g1, g2 = self.p.graphs[a1], self.p.graphs[a2]
             neg = negative_rows(
-                a1, pa.vertices, pa.times, i1, a2, pb.vertices, pb.times, i2,
-                conflict_geometry(pa.pos, pa.times, i1, pb.pos, pb.times, i2, R, H),
-                self.branching, self.cfg.gamma, g1.indptr, g1.targets, g2.indptr, g2.targets,
+                a1, pa.vertices, pa.times, pa.pos, i1, a2, pb.vertices, pb.times, pb.pos, i2,
+                R, H, self.branching, self.cfg.gamma, g1.indptr, g1.targets, g2.indptr,
+                g2.targets,
             )  # fmt: skip
             info = _ConflictInfo(neg)
             self.info[key] = info

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from planners.geometry import EPS, INF
+from planners.geometry import EPS, INF, conflict_geometry
 from planners.graph import find_edge
 from planners.jitcache import njit
 
@@ -171,10 +171,11 @@ def _side_rows(me, vm, tm, i_me, vo, to, i_other, end_me, cs, ce, mode, gamma, i
 
 
 @njit(cache=True)
-def negative_rows(a1, v1, t1, i1, a2, v2, t2, i2, geo, mode, gamma, ip1, tg1, ip2, tg2):
+def negative_rows(a1, v1, t1, p1, i1, a2, v2, t2, p2, i2, R, H, mode, gamma, ip1, tg1, ip2, tg2):
     """Both sides' negative constraints of a conflict of agents a1 < a2 at actions i1, i2
-    (paths as vertices and times); ``geo`` is the pair's conflict_geometry."""
-    end1, end2, cs, ce = geo
+    (paths as vertices, times and positions; R, H the pair's collision extents; ``mode`` a
+    :class:`Branching` code; ip, tg each agent's graph CSR arrays)."""
+    end1, end2, cs, ce = conflict_geometry(p1, t1, i1, p2, t2, i2, R, H)
     if math.isnan(end1) or math.isnan(end2):
         raise AssertionError("a conflict between actions that do not collide")
     rows1 = _side_rows(a1, v1, t1, i1, v2, t2, i2, end1, cs, ce, mode, gamma, ip1, tg1)
