@@ -58,11 +58,11 @@ from planners.conflicts import (
     C_A2,
     C_KIND,
     C_OVER,
-    N_CONFLICT_FIELDS,
     ConflictKind,
     child_conflicts,
     choose_conflict,
     greedy_cardinal_bound,
+    root_conflicts,
 )
 from planners.constraints import (
     NO_CONSTRAINTS,
@@ -77,7 +77,6 @@ from planners.geometry import (
     EPS,
     INF,
     Shape,
-    first_conflict,
     path_box,
 )
 from planners.graph import Graph, Grid, Roadmap
@@ -327,16 +326,10 @@ class CCBS:
         return self._plan(agent, constraints)
 
     # ------------------------------------------------------------- conflicts
-    def _root_table(self, paths: list[Path]) -> np.ndarray:
-        rows = []
-        for a, b in itertools.combinations(range(self.p.n), 2):
-            R, H = self.p.extent[a][b]
-            pa, pb = paths[a], paths[b]
-            ia, ib = first_conflict(pa.pos, pa.times, pb.pos, pb.times, R, H)
-            if ia >= 0:
-                t = min(float(pa.times[ia]), float(pb.times[ib]))
-                rows.append((a, b, ia, ib, t, self._fresh, 0.0))
-        return np.array(rows, dtype=float).reshape(-1, N_CONFLICT_FIELDS)
+    def _root_table(self, pids: np.ndarray) -> np.ndarray:
+        a = self.arena
+        return root_conflicts(pids, a.pos, a.times, a.offs, a.lens, a.boxes, self.p.extent_r,
+                              self.p.extent_h, self._fresh)  # fmt: skip
 
     def _info(self, node: _Node, row: np.ndarray) -> _ConflictInfo:
         """The conflict's negative constraints (computed once per pair of paths)."""
@@ -451,7 +444,7 @@ class CCBS:
             pids,
             float(sum(x.cost for x in paths)),
             [NO_CONSTRAINTS] * p.n,
-            self._root_table(paths),
+            self._root_table(pids),
         )
         if not self.cfg.use_cardinal:
             root.n_settled = len(root.table)

@@ -90,13 +90,7 @@ def child_conflicts(table, a, old, new, pids, pos, times, offs, lens, boxes, R, 
         if k == a or found_lo[k] >= 0:
             continue
         p = pids[k]
-        bk = boxes[p]
-        apart = False
-        for dim in range(3):
-            lim = R[k] if dim < 2 else H[k]
-            if bk[dim] - bn[3 + dim] >= lim or bn[dim] - bk[3 + dim] >= lim:
-                apart = True
-        if apart:
+        if _boxes_apart(boxes[p], bn, R[k], H[k]):
             continue
         sk, ek = offs[p], offs[p] + lens[p]
         if k < a:
@@ -143,6 +137,49 @@ def child_conflicts(table, a, old, new, pids, pos, times, offs, lens, boxes, R, 
         out[w, C_OVER] = 0.0
         w += 1
     return out, n_kept
+
+
+@njit(cache=True)
+def _boxes_apart(bi, bj, R, H):
+    """Whether two bounding boxes (lo xyz, hi xyz) stay at least R apart in x or y or H
+    apart in z, so that their paths (which last forever) can never collide."""
+    for dim in range(3):
+        lim = R if dim < 2 else H
+        if bi[dim] - bj[3 + dim] >= lim or bj[dim] - bi[3 + dim] >= lim:
+            return True
+    return False
+
+
+@njit(cache=True)
+def root_conflicts(pids, pos, times, offs, lens, boxes, R, H, fresh_kind):
+    """The conflict table of a node from scratch: the first conflict of every colliding
+    pair of the agents' paths (agent k's path is ``pids[k]`` in the arena, as in
+    :func:`child_conflicts`; R[a, b], H[a, b] the pair's collision extents), rows by
+    pair (a1, then a2), of kind ``fresh_kind``."""
+    n = pids.shape[0]
+    out = np.empty((n * (n - 1) // 2, N_CONFLICT_FIELDS))
+    w = 0
+    for a in range(n):
+        pa = pids[a]
+        sa, ea = offs[pa], offs[pa] + lens[pa]
+        for b in range(a + 1, n):
+            pb = pids[b]
+            if _boxes_apart(boxes[pa], boxes[pb], R[a, b], H[a, b]):
+                continue
+            sb, eb = offs[pb], offs[pb] + lens[pb]
+            ia, ib = first_conflict_after(pos[sa:ea], times[sa:ea], pos[sb:eb], times[sb:eb],
+                                          R[a, b], H[a, b], -INF, -INF)  # fmt: skip
+            if ia < 0:
+                continue
+            out[w, C_A1] = a
+            out[w, C_A2] = b
+            out[w, C_I1] = ia
+            out[w, C_I2] = ib
+            out[w, C_T] = min(times[sa + ia], times[sb + ib])
+            out[w, C_KIND] = fresh_kind
+            out[w, C_OVER] = 0.0
+            w += 1
+    return out[:w].copy()
 
 
 @njit(cache=True)

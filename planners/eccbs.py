@@ -121,7 +121,7 @@ class ECCBS(CCBS):
             done.append((a, self.arena.add(path), path))
         pids = np.array([x.pid for x in paths], dtype=np.int64)
         root = _Node(paths, pids, float(sum(x.cost for x in paths)), [NO_CONSTRAINTS] * p.n,
-                     self._root_table(paths))  # fmt: skip
+                     self._root_table(pids))  # fmt: skip
         root.n_settled = len(root.table)
         root.lb = float(sum(x.lower_bound for x in paths))
         counter = itertools.count()
@@ -176,7 +176,7 @@ class ECCBS(CCBS):
             if path.cost > path.lower_bound + TOL:
                 paths[a] = self._plan(a, node.arrs[a])
         pids = np.array([self.arena.add(x) for x in paths], dtype=np.int64)
-        table = self._root_table(paths)
+        table = self._root_table(pids)
         twin = _Node(paths, pids, float(sum(x.cost for x in paths)), node.arrs, table,
                      0.0, node.n_cons, len(table))  # fmt: skip
         return twin
