@@ -331,10 +331,10 @@ class CCBS:
         return root_conflicts(pids, a.pos, a.times, a.offs, a.lens, a.boxes, self.p.extent_r,
                               self.p.extent_h, self._fresh)  # fmt: skip
 
-    def _info(self, node: _Node, row: np.ndarray) -> _ConflictInfo:
-        """The conflict's negative constraints (computed once per pair of paths)."""
-        a1, a2, i1, i2 = [int(x) for x in row[:4].tolist()]  # columns C_A1, C_A2, C_I1, C_I2
-        key = (int(node.pids[a1]), int(node.pids[a2]))
+    def _info(self, node: _Node, a1: int, a2: int, i1: int, i2: int) -> _ConflictInfo:
+        """The negative constraints of the conflict of agents a1 < a2 at their actions i1,
+        i2 (computed once per pair of paths)."""
+        key = (node.pids[a1], node.pids[a2])
         info = self.info.get(key)
         if info is None:
             pa, pb = node.paths[a1], node.paths[a2]
@@ -354,10 +354,10 @@ class CCBS:
         side can be re-planned (the node has no solution)."""
         row = node.table[r]
         paths = node.paths
-        info = self._info(node, row)
+        a1, a2, i1, i2 = [int(x) for x in row[:4].tolist()]  # columns C_A1, C_A2, C_I1, C_I2
+        info = self._info(node, a1, a2, i1, i2)
         costs = []
-        for side in (0, 1):
-            agent = int(row[C_A1 + side])
+        for side, agent in ((0, a1), (1, a2)):
             base = node.arrs[agent]
             arr = np.concatenate((base, info.neg[side]))
             path = self._plan(agent, arr)
@@ -496,10 +496,9 @@ class CCBS:
 
     def _children(self, node: _Node, r: int) -> list[_Node]:
         paths = node.paths
-        row = node.table[r]
-        info = self._info(node, row)
+        a1, a2, i1, i2 = [int(x) for x in node.table[r, :4].tolist()]  # C_A1, C_A2, C_I1, C_I2
+        info = self._info(node, a1, a2, i1, i2)
         neg = info.neg
-        a1, a2, i1, i2 = [int(x) for x in row[:4].tolist()]  # columns C_A1, C_A2, C_I1, C_I2
         agents = (a1, a2)
         positives: list[np.ndarray | None] = [None, None]
         if self.cfg.use_disjoint_splitting:

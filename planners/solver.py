@@ -4,6 +4,7 @@ search)."""
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 from collections.abc import Sequence
@@ -78,24 +79,32 @@ def solve(
     except TimeLimitReached:
         stats = SearchStats(runtime_s=time.perf_counter() - t_call)
         return CCBSResult("time_limit", None, None, stats, math.nan, algorithm)
+    # the searches make no reference cycles, so the cyclic collector would only rescan
+    # the caller's objects in the middle of the clock; it runs again after the search
+    collecting = gc.isenabled()
+    gc.disable()
     t_search = time.perf_counter()
-    if algorithm == "ccbs" and anytime:
-        from planners.eccbs import anytime_search
+    try:
+        if algorithm == "ccbs" and anytime:
+            from planners.eccbs import anytime_search
 
-        result = anytime_search(problem, config, w=1.0, seed=seed, algorithm="ccbs")
-    elif algorithm == "ccbs":
-        from planners.ccbs import search
+            result = anytime_search(problem, config, w=1.0, seed=seed, algorithm="ccbs")
+        elif algorithm == "ccbs":
+            from planners.ccbs import search
 
-        result = search(problem, config)
-    elif algorithm == "eccbs":
-        from planners.eccbs import search as eccbs_search
+            result = search(problem, config)
+        elif algorithm == "eccbs":
+            from planners.eccbs import search as eccbs_search
 
-        result = eccbs_search(problem, config, w=w, anytime=anytime, seed=seed)
-    else:
-        from planners.pp import search as pp_search
+            result = eccbs_search(problem, config, w=w, anytime=anytime, seed=seed)
+        else:
+            from planners.pp import search as pp_search
 
-        result = pp_search(problem, config, anytime=anytime, seed=seed)
-    t_end = time.perf_counter()
+            result = pp_search(problem, config, anytime=anytime, seed=seed)
+        t_end = time.perf_counter()
+    finally:
+        if collecting:
+            gc.enable()
     result.stats.runtime_s = t_end - t_call
     result.stats.search_s = t_end - t_search
     result.algorithm = algorithm
