@@ -258,6 +258,14 @@ class _PathArena:
         """The path's id (added on first use)."""
         if path.pid >= 0:
             return path.pid
+        pid, row = self.slot(path)
+        _arena_put(self.pos, self.times, self.offs, self.lens, self.boxes, row, pid,
+                   path.pos, path.times)  # fmt: skip
+        return pid
+
+    def slot(self, path: Path) -> tuple[int, int]:
+        """Make room for a path not yet added and give it its id: (id, first row); the
+        caller copies it in (:func:`_arena_put`) before the arena is read again."""
         k = len(path.times)
         if self.size + k > len(self.times):
             cap = max(2 * len(self.times), self.size + k)
@@ -267,13 +275,26 @@ class _PathArena:
             self.offs = np.concatenate((self.offs, np.empty_like(self.offs)))
             self.lens = np.concatenate((self.lens, np.empty_like(self.lens)))
             self.boxes = np.concatenate((self.boxes, np.empty_like(self.boxes)))
-        pid = self.count
-        _arena_put(self.pos, self.times, self.offs, self.lens, self.boxes, self.size, pid,
-                   path.pos, path.times)  # fmt: skip
+        pid, row = self.count, self.size
         self.size += k
         self.count += 1
         path.pid = pid
-        return pid
+        return pid, row
+
+
+@njit(cache=True)
+def _child_table(table, agent, old, pos, times, offs, lens, boxes, row, pid, p, t, pids,
+                 R, H, fresh_kind, hlh, n_agents):  # fmt: skip
+    """A child's path ``pid`` for ``agent`` (positions p, times t) copied into the arena at
+    ``row``, and the child's conflict table from its parent's (see child_conflicts):
+    (table, kept rows, greedy bound of the kept rows when ``hlh`` is 2, else 0)."""
+    _arena_put(pos, times, offs, lens, boxes, row, pid, p, t)
+    out, n_kept = child_conflicts(table, agent, old, pid, pids, pos, times, offs, lens, boxes,
+                                  R, H, fresh_kind)  # fmt: skip
+    h = 0.0
+    if hlh == 2 and n_kept > 0:
+        h = greedy_cardinal_bound(out[:n_kept], n_agents)
+    return out, n_kept, h
 
 
 @njit(cache=True)
@@ -543,13 +564,24 @@ class CCBS:
             new_paths = list(paths)
             new_paths[agent] = path
             pids = node.pids.copy()
-            new_pid = arena.add(path)
-            pids[agent] = new_pid
-            table, n_kept = child_conflicts(
-                node.table, agent, node.pids[agent], new_pid, pids, arena.pos, arena.times,
-                arena.offs, arena.lens, arena.boxes, extent_r[agent], extent_h[agent],
-                fresh_kind,
-            )  # fmt: skip
+            if path.pid >= 0:  # a path another node holds already
+                pids[agent] = path.pid
+                table, n_kept = child_conflicts(
+                    node.table, agent, node.pids[agent], path.pid, pids, arena.pos, arena.times,
+                    arena.offs, arena.lens, arena.boxes, extent_r[agent], extent_h[agent],
+                    fresh_kind,
+                )  # fmt: skip
+                h = self._heuristic(table[:n_kept]) if n_kept else 0.0
+            else:
+                pid, row0 = arena.slot(path)
+                pids[agent] = pid
+                table, n_kept, h = _child_table(
+                    node.table, agent, node.pids[agent], arena.pos, arena.times, arena.offs,
+                    arena.lens, arena.boxes, row0, pid, path.pos, path.times, pids,
+                    extent_r[agent], extent_h[agent], fresh_kind, self._hlh, self.p.n,
+                )  # fmt: skip
+                if self._hlh == 1 and n_kept:
+                    h = self._heuristic(table[:n_kept])
             child = _Node(
                 new_paths,
                 pids,
@@ -563,7 +595,7 @@ class CCBS:
             # until its new conflicts are classified, the parent's bound holds for the
             # child: its cost, plus the heuristic of the conflicts it inherits (the
             # conflicts are the inherited ones followed by the pending new ones)
-            child.h = self._heuristic(table[:n_kept]) if n_kept else 0.0
+            child.h = h
             children.append(child)
         return children
 
