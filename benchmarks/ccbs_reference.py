@@ -3,9 +3,15 @@
 Runs the planner on every row of ``../shared/data/ccbs/reference_results.csv`` (same set,
 task, first N agents, connectedness and configuration) and prints, per set and
 connectedness: rows solved (ours / reference), cost mismatches (absolute tolerance 1e-6,
-relative 1e-9), and the median of our search runtime over the reference's recorded one on
-the rows both solved. The reference's runtimes come from another run on this kind of
-machine, so the ratio is a yardstick, not a measurement of both in one run.
+relative 1e-9), and the median of our search time over the reference's recorded runtime
+on the rows both solved; then the distribution of that ratio, of the whole call's (which
+adds building the search graph and the distance tables), of the high-level expansions
+against the reference's, and the slowest rows.
+
+Search time (``stats.search_s``) starts once the search graph and the per-agent distance
+tables exist and ends with the plan, as the reference's clock does (it fills its
+heuristic tables before starting it). The reference's runtimes come from another run on
+this kind of machine, so the ratio is a yardstick, not a measurement of both in one run.
 
     python benchmarks/ccbs_reference.py                # all rows, 30 s limit
     python benchmarks/ccbs_reference.py --quick        # rows the reference solved < 0.05 s
