@@ -294,6 +294,15 @@ def test_time_limit_returns_with_statistics(ccbs_data):
     assert res.stats.hl_expanded > 0 and 0.4 < res.stats.runtime_s < 2.0
 
 
+def test_the_search_clock_starts_after_the_tables():
+    """search_s (what the reference's runtime covers) leaves out the graph build and the
+    distance tables that runtime_s (the whole call) includes."""
+    world = Grid(np.zeros((120, 120), dtype=bool))  # the build dwarfs a 2-agent search
+    res = solve(world, [(0, 0), (0, 5)], [(0, 5), (0, 0)], connectedness=4)
+    assert res.solved
+    assert 0.0 < res.stats.search_s < res.stats.runtime_s
+
+
 def test_node_limit():
     grid = Grid(np.zeros((6, 6), dtype=bool))
     starts = [(0, 0), (5, 5), (0, 5), (5, 0)]
