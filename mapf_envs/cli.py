@@ -233,7 +233,8 @@ def _plan(a: argparse.Namespace) -> int:
     print(f"nodes           {s.hl_expanded} expanded, {s.hl_generated} generated (high level); "
           f"{s.ll_searches} searches, {s.ll_expanded} expansions (low level)")  # fmt: skip
     print(f"conflicts       {s.cardinal_solved} cardinal, {s.semicardinal_solved} semi-cardinal")
-    print(f"time            {s.runtime_s:.4f} s (planning, all of it), {load_s:.4f} s (loading)")
+    print(f"time            {s.runtime_s:.4f} s planning ({s.search_s:.4f} s of it searching, "
+          f"after the graph and distance tables), {load_s:.4f} s loading")  # fmt: skip
     if result.has_plan and a.out:
         report = planners.validate(result.plan, world)
         if not report.ok:
