@@ -328,6 +328,8 @@ class CCBS:
         self.lower_bound = 0.0
         self._low_level = [problem.low_level(a) for a in range(problem.n)]
         self._hlh = int(config.hlh_type)
+        #: children re-plan optimally (a subclass that overrides _replan chooses otherwise)
+        self._optimal_replan = type(self)._replan is CCBS._replan
         #: the kind new conflicts get (cardinal mode classifies them when their node is popped)
         self._fresh = _UNCLASSIFIED if config.use_cardinal else _NON_CARDINAL
 
@@ -340,6 +342,16 @@ class CCBS:
         stats.ll_searches += 1
         stats.ll_expanded += path.expanded
         return path
+
+    def _plan_under(self, agent: int, base: np.ndarray, extra: np.ndarray):
+        """(base + extra as one constraint array, the agent's optimal path under it)."""
+        if time.perf_counter() > self.deadline:
+            raise TimeLimitReached
+        arr, path = self._low_level[agent].under(base, extra)
+        stats = self.stats
+        stats.ll_searches += 1
+        stats.ll_expanded += path.expanded
+        return arr, path
 
     def _replan(self, node: _Node, agent: int, constraints: np.ndarray) -> Path:
         """The agent's path in a child of ``node`` under its new constraints (optimal
@@ -380,8 +392,7 @@ class CCBS:
         costs = []
         for side, agent in ((0, a1), (1, a2)):
             base = node.arrs[agent]
-            arr = np.concatenate((base, info.neg[side]))
-            path = self._plan(agent, arr)
+            arr, path = self._plan_under(agent, base, info.neg[side])
             info.cache[side, id(base)] = (base, arr, path)
             costs.append(path.cost - paths[agent].cost)
         d1, d2 = costs
@@ -544,8 +555,11 @@ class CCBS:
             if cached is not None and cached[0] is base:
                 _, arr, path = cached  # re-planned while classifying the conflict here
             else:
-                arr = np.concatenate((base, neg[side]))
-                path = self._replan(node, agent, arr)
+                if self._optimal_replan:
+                    arr, path = self._plan_under(agent, base, neg[side])
+                else:
+                    arr = np.concatenate((base, neg[side]))
+                    path = self._replan(node, agent, arr)
             if math.isinf(path.cost):
                 continue
             arrs = list(node.arrs)

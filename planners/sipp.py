@@ -179,6 +179,41 @@ class AgentSearch:
             return Path(NO_PATH.vertices, NO_PATH.times, INF, int(expanded))
         return Path(verts, times, float(cost), int(expanded), self._graph.coords[verts])
 
+    def under(self, base: np.ndarray, extra: np.ndarray) -> tuple[np.ndarray, Path]:
+        """The path under the constraint rows of ``base`` followed by those of ``extra``,
+        with that joined array (what CCBS keeps for the child), in one compiled call."""
+        if not self._reachable:
+            return np.concatenate((base, extra)), Path(NO_PATH.vertices, NO_PATH.times, INF, 0)
+        ws = self._ws
+        ip, tg, ln, inv_speed, h_goal, start, goal, v_slot, e_slot = self._args
+        arr, status, r1, r2, found, verts, times, pos, cost, expanded, best = _sipp_joined(
+            base, extra, ip, tg, ln, inv_speed, h_goal, start, goal, v_slot, e_slot, ws.best,
+            self._graph.coords,
+        )  # fmt: skip
+        ws.best = best
+        if status > _NO_PATH:
+            _raise_bad_input(status, arr, r1, r2, goal)
+        if not found:
+            return arr, Path(NO_PATH.vertices, NO_PATH.times, INF, int(expanded))
+        return arr, Path(verts, times, float(cost), int(expanded), pos)
+
+
+@njit(cache=True)
+def _sipp_joined(base, extra, ip, tg, ln, inv_speed, h_goal, start, goal, v_slot, e_slot, best,
+                 coords):  # fmt: skip
+    """:func:`_sipp_array` on the rows of ``base`` then ``extra``; returns the joined array
+    first and the path's positions after its times."""
+    arr = np.empty((base.shape[0] + extra.shape[0], base.shape[1]))
+    arr[: base.shape[0]] = base
+    arr[base.shape[0] :] = extra
+    status, r1, r2, found, verts, times, cost, expanded, best = _sipp_array(
+        arr, ip, tg, ln, inv_speed, h_goal, start, goal, v_slot, e_slot, best, coords
+    )
+    pos = np.empty((verts.shape[0], 3))
+    for i in range(verts.shape[0]):
+        pos[i] = coords[verts[i]]
+    return arr, status, r1, r2, found, verts, times, pos, cost, expanded, best
+
 
 def _raise_bad_input(status: int, arr: np.ndarray, r1: int, r2: int, goal: int) -> None:
     """The ValueError for a kernel status that names bad constraint rows r1 (and r2)."""
