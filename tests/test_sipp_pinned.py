@@ -1,0 +1,165 @@
+"""SIPP's outputs pinned bit for bit (vertices, times, cost, expansions) on a few hundred
+random constraint sets, so that the kernel can be made faster without changing a result.
+
+Each group of calls (one graph) is reduced to a sha256 over every call's outputs; errors
+(overlapping landmarks, a final-arrival bound off the goal) are part of the digest too."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+
+import numpy as np
+import pytest
+
+from planners.constraints import N_FIELDS, constraint_array
+from planners.graph import Grid, Roadmap, build_graph
+from planners.sipp import Distances, Workspace, sipp
+
+INF = math.inf
+
+
+def _grid2d() -> Grid:
+    occ = np.zeros((7, 8), dtype=bool)
+    occ[2, 1:5] = True
+    occ[4:6, 5] = True
+    occ[5, 1] = True
+    return Grid(occ)
+
+
+def _grid3d() -> Grid:
+    occ = np.zeros((4, 4, 3), dtype=bool)
+    occ[1:3, 2, 0:2] = True
+    return Grid(occ, cell_size=0.5)
+
+
+def _roadmap() -> Roadmap:
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(0.0, 6.0, size=(24, 2))
+    edges = []
+    for i in range(len(pts)):
+        d = np.linalg.norm(pts - pts[i], axis=1)
+        for j in np.argsort(d)[1:4]:
+            edges.append((i, int(j)))
+            if rng.random() < 0.8:
+                edges.append((int(j), i))
+    return Roadmap(pts, np.array(sorted(set(edges))))
+
+
+#: (name, world, connectedness, speed) of the pinned groups
+GROUPS = [
+    ("grid2d-k2", _grid2d, 2, 1.0),
+    ("grid2d-k3", _grid2d, 3, 1.0),
+    ("grid2d-k4", _grid2d, 4, 0.7),
+    ("grid2d-k5", _grid2d, 5, 1.0),
+    ("grid3d-k2", _grid3d, 2, 1.0),
+    ("grid3d-k3", _grid3d, 3, 1.3),
+    ("roadmap", _roadmap, 2, 1.0),
+]
+
+CALLS_PER_GROUP = 100
+
+
+def _time(rng) -> float:
+    """A constraint time (s): often on a coarse grid, so that ties happen."""
+    if rng.random() < 0.5:
+        return float(rng.integers(0, 24)) * 0.5
+    return float(rng.uniform(0.0, 12.0))
+
+
+def _constraints(rng, graph, start: int, goal: int, path) -> np.ndarray:
+    """A random constraint array near the free path ``path`` (vertices, departure times)."""
+    verts, times = path
+    near = set(int(v) for v in verts)
+    for v in list(near):
+        near.update(int(w) for w in graph.targets[graph.indptr[v] : graph.indptr[v + 1]])
+    near = sorted(near)
+    rows = []
+    m = int(rng.integers(0, 9)) if rng.random() < 0.8 else int(rng.integers(10, 30))
+    for _ in range(m):
+        kind = rng.choice(
+            ["vertex", "move", "stay", "landmark", "final"], p=[0.3, 0.3, 0.2, 0.15, 0.05]
+        )
+        if kind in ("move", "landmark") and len(verts) > 1 and rng.random() < 0.7:
+            i = int(rng.integers(0, len(verts) - 1))
+            u, v = int(verts[i]), int(verts[i + 1])
+            t_dep = float(times[i])
+        else:
+            u = int(rng.choice(near))
+            nb = graph.targets[graph.indptr[u] : graph.indptr[u + 1]]
+            v = int(rng.choice(nb)) if len(nb) else u
+            t_dep = _time(rng)
+        t1 = _time(rng)
+        t2 = t1 + float(rng.choice([0.5, 1.0, rng.uniform(0.05, 3.0)]))
+        e = -1
+        if kind in ("move", "landmark") and u != v and rng.random() < 0.5:
+            e = graph.edge_index(u, v)
+        if kind == "vertex":
+            x = (
+                int(rng.choice([start, goal, *near]))
+                if rng.random() < 0.3
+                else int(rng.choice(near))
+            )
+            if rng.random() < 0.2:
+                t1 = 0.0
+            rows.append((0, x, x, t1, t2, 0, -1, 0))
+        elif kind == "move" and u != v:
+            rows.append((0, u, v, t1, t2, 0, e, 0))
+        elif kind == "stay":
+            x = int(rng.choice([goal, *near])) if rng.random() < 0.3 else int(rng.choice(near))
+            rows.append((0, x, x, t1, INF if rng.random() < 0.15 else t2, 0, -1, 1))
+        elif kind == "landmark" and u != v:
+            lo = max(0.0, t_dep - float(rng.choice([0.0, 0.5, rng.uniform(0.0, 2.0)])))
+            hi = t_dep + float(rng.choice([0.0, 1.0, rng.uniform(0.0, 3.0)]))
+            rows.append((0, u, v, lo, hi, 1, e, 0))
+        elif kind == "final":
+            x = goal if rng.random() < 0.9 else int(rng.choice(near))
+            rows.append((0, x, x, _time(rng), INF, 1, -1, 0))
+    if not rows:
+        return np.zeros((0, N_FIELDS))
+    return constraint_array(rows)
+
+
+def _digest(name: str, make, k: int, speed: float) -> str:
+    world = make()
+    graph = build_graph(world, k)
+    dist = Distances(graph)
+    ws = Workspace(graph)
+    rng = np.random.default_rng(sum(map(ord, name)))
+    h = hashlib.sha256()
+    n = graph.n_vertices
+    for _ in range(CALLS_PER_GROUP):
+        start, goal = (int(x) for x in rng.integers(0, n, size=2))
+        free = sipp(graph, dist, start, goal, [], speed, ws)
+        path = (free.vertices, free.times) if np.isfinite(free.cost) else ([start], [0.0])
+        arr = _constraints(rng, graph, start, goal, path)
+        h.update(arr.tobytes())
+        try:
+            p = sipp(graph, dist, start, goal, arr, speed, ws)
+        except ValueError as err:
+            h.update(str(err).encode())
+            continue
+        h.update(np.asarray(p.vertices, dtype=np.int64).tobytes())
+        h.update(np.asarray(p.times, dtype=np.float64).tobytes())
+        h.update(float(p.cost).hex().encode())
+        h.update(str(int(p.expanded)).encode())
+    # the workspace is reset after every call
+    assert (ws.v_slot == -1).all() and (ws.e_slot == -1).all() and (ws.best == -1).all()
+    return h.hexdigest()
+
+
+#: sha256 over each group's inputs and outputs, recorded with the kernel before its speed-up
+PINNED: dict[str, str] = {
+    "grid2d-k2": "5fe41b476495b781b3ffeb125ed706450aea5b3257b7f64601c90540c442e4dd",
+    "grid2d-k3": "184a734f8fdd3fda253b55411df86fada5bca1a22ab1f194c5ac1d9fd2bbbc3c",
+    "grid2d-k4": "4fd4e18863467c238ea5d0001855def4d8a8a840f7aeea00240b4c4637e80ff2",
+    "grid2d-k5": "50cfe319021c83222a0f19c52e9763f68e00958d3a54fbc438f5c4bd214d26b6",
+    "grid3d-k2": "a306ee880bf91d1c2f6e822cfa1f482faf709f1a2895f9d474854aa304f1e32f",
+    "grid3d-k3": "1a39a8d1f15f11d3e0e9a951739b4376e5615837052b7c11e2c7d0f769bce69b",
+    "roadmap": "beaa8f4583c467a3e59466885d74f1e8806a96cc9d307fc1c223156ca05589ed",
+}
+
+
+@pytest.mark.parametrize("name,make,k,speed", GROUPS, ids=[g[0] for g in GROUPS])
+def test_sipp_outputs_are_pinned(name, make, k, speed):
+    assert _digest(name, make, k, speed) == PINNED[name]
