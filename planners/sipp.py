@@ -29,7 +29,6 @@ can return a path at most 1e-8 s longer than the optimum.
 
 from __future__ import annotations
 
-import heapq
 import math
 from dataclasses import dataclass
 
@@ -564,12 +563,19 @@ def _sipp_kernel(
     return found, verts, times, cost, expanded
 
 
+#: _search_loop's outcomes: OPEN ran empty, the goal was popped, the node arrays are full
+_EXHAUSTED, _REACHED, _GROW = 0, 1, 2
+
+
 @njit(cache=True)
 def _search(
     indptr, targets, lengths, inv_speed, h_goal, start, goal,
     v_slot, v_ptr, v_iv, max_iv, e_slot, e_ptr, e_iv,
     lm_u, lm_v, lm_t1, lm_t2, lm_len, tail, best, goal_t0, coords, goal_after,
 ):  # fmt: skip
+    """Set up the node and OPEN arrays and run :func:`_search_loop`, growing the arrays
+    whenever it stops for room; returns (found, vertices, times, cost, expanded, nodes,
+    node keys)."""
     n_lm = lm_u.shape[0]
     n_layers = n_lm + 1
     n_slots = max_iv + 1  # slot max_iv: at the goal's last interval but arrived too early
@@ -581,12 +587,16 @@ def _search(
     node_g = np.empty(cap)
     node_parent = np.empty(cap, dtype=np.int64)
     node_dep = np.empty(cap)
+    # OPEN: a binary heap over parallel key arrays, ordered as _pops_first says
+    heap_f = np.empty(cap)
+    heap_raw = np.empty(cap)
+    heap_g = np.empty(cap)
+    heap_idx = np.empty(cap, dtype=np.int64)
     # the start state: first safe interval of the start vertex must contain t = 0
     s_slot = v_slot[start]
     if s_slot >= 0:
         if v_ptr[s_slot + 1] == v_ptr[s_slot] or v_iv[v_ptr[s_slot], 0] > 0.0:
             return False, np.zeros(0, np.int64), np.zeros(0), INF, 0, 0, node_key
-    n_nodes = 1
     node_v[0] = start
     node_iv[0] = 0
     node_layer[0] = 0
@@ -600,11 +610,109 @@ def _search(
     node_key[0] = (start * n_slots + slot0) * n_layers
     best[node_key[0]] = 0
     f0, raw0 = _h(start, 0.0, 0, n_lm, h_goal, inv_speed, lm_u, coords, lm_t1, tail, goal_t0)
-    heap = [(_q(f0), _q(raw0), 0.0, 0)]
-    expanded = 0
-    while len(heap) > 0:
-        _, _, _, neg_idx = heapq.heappop(heap)
-        idx = -neg_idx
+    heap_f[0] = _q(f0)
+    heap_raw[0] = _q(raw0)
+    heap_g[0] = 0.0
+    heap_idx[0] = 0
+    counts = np.zeros(4, dtype=np.int64)  # nodes, OPEN entries, expansions, room needed
+    counts[0] = 1
+    counts[1] = 1
+    while True:
+        outcome, idx = _search_loop(
+            indptr, targets, lengths, inv_speed, h_goal, goal,
+            v_slot, v_ptr, v_iv, max_iv, e_slot, e_ptr, e_iv,
+            lm_u, lm_v, lm_t1, lm_t2, tail, best, goal_t0, coords, goal_after,
+            node_key, node_v, node_iv, node_layer, node_g, node_parent, node_dep,
+            heap_f, heap_raw, heap_g, heap_idx, counts,
+        )  # fmt: skip
+        if outcome != _GROW:
+            break
+        while cap < counts[3]:
+            cap *= 2
+        node_v = _grow_i(node_v, cap)
+        node_key = _grow_i(node_key, cap)
+        node_iv = _grow_i(node_iv, cap)
+        node_layer = _grow_i(node_layer, cap)
+        node_parent = _grow_i(node_parent, cap)
+        node_g = _grow_f(node_g, cap)
+        node_dep = _grow_f(node_dep, cap)
+        heap_f = _grow_f(heap_f, cap)
+        heap_raw = _grow_f(heap_raw, cap)
+        heap_g = _grow_f(heap_g, cap)
+        heap_idx = _grow_i(heap_idx, cap)
+    n_nodes = counts[0]
+    expanded = counts[2]
+    if outcome == _REACHED:
+        verts, times = _reconstruct_kernel(idx, node_v, node_g, node_parent, node_dep)
+        return True, verts, times, node_g[idx], expanded, n_nodes, node_key
+    return False, np.zeros(0, np.int64), np.zeros(0), INF, expanded, n_nodes, node_key
+
+
+@njit(cache=True)
+def _search_loop(
+    indptr, targets, lengths, inv_speed, h_goal, goal,
+    v_slot, v_ptr, v_iv, max_iv, e_slot, e_ptr, e_iv,
+    lm_u, lm_v, lm_t1, lm_t2, tail, best, goal_t0, coords, goal_after,
+    node_key, node_v, node_iv, node_layer, node_g, node_parent, node_dep,
+    heap_f, heap_raw, heap_g, heap_idx, counts,
+):  # fmt: skip
+    """The A* loop over fixed-size node and OPEN arrays (no array is replaced inside it,
+    which keeps numba's reference counting out of the loop). ``counts`` holds (nodes,
+    OPEN entries, expansions, room needed) and is updated in place. Returns (outcome,
+    node): _REACHED with the goal's node, _EXHAUSTED, or _GROW before an expansion that
+    might not fit (``counts[3]``: the capacity it needs); calling again resumes."""
+    n_lm = lm_u.shape[0]
+    n_layers = n_lm + 1
+    n_slots = max_iv + 1
+    cap = node_v.shape[0]
+    n_nodes = counts[0]
+    n_heap = counts[1]
+    expanded = counts[2]
+    while n_heap > 0:
+        idx = heap_idx[0]
+        stale = best[node_key[idx]] != idx
+        if not stale:
+            # children of one expansion: per move, two variants (landmark or not), per
+            # safe interval piece two candidates (early arrival at the goal, or not)
+            v = node_v[idx]
+            need = n_nodes + 4 * (indptr[v + 1] - indptr[v]) * max_iv
+            if need > cap:
+                counts[0] = n_nodes
+                counts[1] = n_heap
+                counts[2] = expanded
+                counts[3] = need
+                return _GROW, -1
+        # pop OPEN's first entry: the last entry sifts down from the root
+        n_heap -= 1
+        if n_heap > 0:
+            lf = heap_f[n_heap]
+            lr = heap_raw[n_heap]
+            lg = heap_g[n_heap]
+            li = heap_idx[n_heap]
+            pos = 0
+            while True:
+                child = 2 * pos + 1
+                if child >= n_heap:
+                    break
+                other = child + 1
+                if other < n_heap and _pops_first(heap_f[other], heap_raw[other], heap_g[other],
+                                                  heap_idx[other], heap_f[child], heap_raw[child],
+                                                  heap_g[child], heap_idx[child]):  # fmt: skip
+                    child = other
+                if not _pops_first(heap_f[child], heap_raw[child], heap_g[child],
+                                   heap_idx[child], lf, lr, lg, li):  # fmt: skip
+                    break
+                heap_f[pos] = heap_f[child]
+                heap_raw[pos] = heap_raw[child]
+                heap_g[pos] = heap_g[child]
+                heap_idx[pos] = heap_idx[child]
+                pos = child
+            heap_f[pos] = lf
+            heap_raw[pos] = lr
+            heap_g[pos] = lg
+            heap_idx[pos] = li
+        if stale:
+            continue
         g = node_g[idx]
         v = node_v[idx]
         layer = node_layer[idx]
@@ -613,12 +721,12 @@ def _search(
             v_end = v_iv[v_ptr[vs] + node_iv[idx], 1]
         else:
             v_end = INF
-        if best[node_key[idx]] != idx:
-            continue
         expanded += 1
         if v == goal and layer == n_lm and v_end == INF and g >= goal_after:
-            verts, times = _reconstruct_kernel(idx, node_v, node_g, node_parent, node_dep)
-            return True, verts, times, node_g[idx], expanded, n_nodes, node_key
+            counts[0] = n_nodes
+            counts[1] = n_heap
+            counts[2] = expanded
+            return _REACHED, idx
         for e in range(indptr[v], indptr[v + 1]):
             w = targets[e]
             c = lengths[e] * inv_speed
@@ -683,15 +791,6 @@ def _search(
                         key = (w * n_slots + slot) * n_layers + new_layer
                         if best[key] >= 0 and c_arr >= node_g[best[key]] - 1e-12:
                             continue
-                        if n_nodes == cap:
-                            cap *= 2
-                            node_v = _grow_i(node_v, cap)
-                            node_key = _grow_i(node_key, cap)
-                            node_iv = _grow_i(node_iv, cap)
-                            node_layer = _grow_i(node_layer, cap)
-                            node_parent = _grow_i(node_parent, cap)
-                            node_g = _grow_f(node_g, cap)
-                            node_dep = _grow_f(node_dep, cap)
                         node_v[n_nodes] = w
                         node_key[n_nodes] = key
                         node_iv[n_nodes] = k
@@ -702,9 +801,47 @@ def _search(
                         best[key] = n_nodes
                         fh, raw = _h(w, c_arr, new_layer, n_lm, h_goal, inv_speed, lm_u, coords,
                                      lm_t1, tail, goal_t0)  # fmt: skip
-                        heapq.heappush(heap, (_q(fh), _q(raw), -_q(c_arr), -n_nodes))
+                        # push onto OPEN: the new entry sifts up from the end
+                        nf = _q(fh)
+                        nr = _q(raw)
+                        ng = _q(c_arr)
+                        pos = n_heap
+                        while pos > 0:
+                            parent = (pos - 1) >> 1
+                            if not _pops_first(nf, nr, ng, n_nodes, heap_f[parent],
+                                               heap_raw[parent], heap_g[parent],
+                                               heap_idx[parent]):  # fmt: skip
+                                break
+                            heap_f[pos] = heap_f[parent]
+                            heap_raw[pos] = heap_raw[parent]
+                            heap_g[pos] = heap_g[parent]
+                            heap_idx[pos] = heap_idx[parent]
+                            pos = parent
+                        heap_f[pos] = nf
+                        heap_raw[pos] = nr
+                        heap_g[pos] = ng
+                        heap_idx[pos] = n_nodes
+                        n_heap += 1
                         n_nodes += 1
-    return False, np.zeros(0, np.int64), np.zeros(0), INF, expanded, n_nodes, node_key
+    counts[0] = n_nodes
+    counts[1] = n_heap
+    counts[2] = expanded
+    return _EXHAUSTED, -1
+
+
+@njit(cache=True)
+def _pops_first(f1, r1, g1, i1, f2, r2, g2, i2):
+    """Whether OPEN entry 1 comes before entry 2: smaller f, then smaller raw f, then
+    larger g, then the newer (larger) node index: the order of the tuples
+    (f, raw f, -g, -index) the search used to keep in a heapq. Keys are distinct (node
+    indices are), so any heap pops them in this one order."""
+    if f1 != f2:
+        return f1 < f2
+    if r1 != r2:
+        return r1 < r2
+    if g1 != g2:
+        return g1 > g2
+    return i1 > i2
 
 
 @njit(cache=True)
