@@ -33,6 +33,16 @@ def _grid3d() -> Grid:
     return Grid(occ, cell_size=0.5)
 
 
+def _grid_big() -> Grid:
+    """A 40 x 40 grid with walls: long searches that outgrow the kernel's first arrays."""
+    occ = np.zeros((40, 40), dtype=bool)
+    occ[10, 0:34] = True
+    occ[20, 6:40] = True
+    occ[30, 0:30] = True
+    occ[5:35, 25] = False
+    return Grid(occ)
+
+
 def _roadmap() -> Roadmap:
     rng = np.random.default_rng(3)
     pts = rng.uniform(0.0, 6.0, size=(24, 2))
@@ -55,9 +65,13 @@ GROUPS = [
     ("grid3d-k2", _grid3d, 2, 1.0),
     ("grid3d-k3", _grid3d, 3, 1.3),
     ("roadmap", _roadmap, 2, 1.0),
+    ("grid40-k4", _grid_big, 4, 1.0),
 ]
 
-CALLS_PER_GROUP = 100
+#: calls per group (fewer on the big grid)
+CALLS = {"grid40-k4": 12}
+#: groups whose calls cross the whole grid
+FAR = ("grid40-k4",)
 
 
 def _time(rng) -> float:
@@ -128,8 +142,10 @@ def _digest(name: str, make, k: int, speed: float) -> str:
     rng = np.random.default_rng(sum(map(ord, name)))
     h = hashlib.sha256()
     n = graph.n_vertices
-    for _ in range(CALLS_PER_GROUP):
+    for _ in range(CALLS.get(name, 100)):
         start, goal = (int(x) for x in rng.integers(0, n, size=2))
+        if name in FAR:  # from the first row to the last: around every wall
+            start, goal = start % 40, n - 1 - goal % 40
         free = sipp(graph, dist, start, goal, [], speed, ws)
         path = (free.vertices, free.times) if np.isfinite(free.cost) else ([start], [0.0])
         arr = _constraints(rng, graph, start, goal, path)
@@ -157,6 +173,7 @@ PINNED: dict[str, str] = {
     "grid3d-k2": "a306ee880bf91d1c2f6e822cfa1f482faf709f1a2895f9d474854aa304f1e32f",
     "grid3d-k3": "1a39a8d1f15f11d3e0e9a951739b4376e5615837052b7c11e2c7d0f769bce69b",
     "roadmap": "beaa8f4583c467a3e59466885d74f1e8806a96cc9d307fc1c223156ca05589ed",
+    "grid40-k4": "8a0b418a4e49f52db0ee6bcf79059495be8ae21a6d8fc18c3ec9885babdde90e",
 }
 
 
