@@ -331,6 +331,16 @@ def _sipp_array(C, indptr, targets, lengths, inv_speed, h_goal, start, goal,
     m = C.shape[0]
     no = np.zeros(0, np.int64)
     nof = np.zeros(0)
+    if m == 0:  # no constraints: no tables to build, one safe interval everywhere
+        need = (indptr.shape[0] - 1) * 2
+        if best.shape[0] < need:
+            best = np.full(need, -1, dtype=np.int64)
+        found, verts, times, cost, expanded = _sipp_kernel(
+            indptr, targets, lengths, inv_speed, h_goal, start, goal,
+            v_slot, no, np.empty((0, 3)), np.int64(1), e_slot, no, np.empty((0, 2)),
+            no, no, nof, nof, nof, np.zeros(1), best, 0.0, coords, 0.0,
+        )  # fmt: skip
+        return _OK, -1, -1, found, verts, times, cost, expanded, best
     vk = np.empty(m, dtype=np.int64)
     vt1 = np.empty(m)
     vt2 = np.empty(m)
@@ -441,11 +451,13 @@ def _sipp_array(C, indptr, targets, lengths, inv_speed, h_goal, start, goal,
     lm_t1 = lm_t1[:n_lm]
     lm_t2 = lm_t2[:n_lm]
     # vertex safe intervals and move intervals, by slot
+    # (run-time flags, not literals: numba would compile _interval_tables once per literal)
     v_ids, v_ptr, v_iv2, max_iv = _interval_tables(vk[:nv], vt1[:nv], vt2[:nv], v_slot, start,
-                                                   True)  # fmt: skip
+                                                   np.bool_(True))  # fmt: skip
     v_ids, v_ptr, v_iv, max_iv = _vertex_pieces(v_ids, v_ptr, v_iv2, max_iv, sk[:ns], sa[:ns],
                                                 sb[:ns], v_slot)  # fmt: skip
-    e_ids, e_ptr, e_iv, _ = _interval_tables(ek[:ne], et1[:ne], et2[:ne], e_slot, -1, False)
+    e_ids, e_ptr, e_iv, _ = _interval_tables(ek[:ne], et1[:ne], et2[:ne], e_slot, np.int64(-1),
+                                             np.bool_(False))  # fmt: skip
     status = _OK
     goal_t0 = 0.0  # the goal's last safe interval starts here: no arrival to stay before
     gs = v_slot[goal]
@@ -580,18 +592,14 @@ def _search(
     n_layers = n_lm + 1
     n_slots = max_iv + 1  # slot max_iv: at the goal's last interval but arrived too early
     cap = 1024
-    node_key = np.empty(cap, dtype=np.int64)
-    node_v = np.empty(cap, dtype=np.int64)
-    node_iv = np.empty(cap, dtype=np.int64)
-    node_layer = np.empty(cap, dtype=np.int64)
-    node_g = np.empty(cap)
-    node_parent = np.empty(cap, dtype=np.int64)
-    node_dep = np.empty(cap)
-    # OPEN: a binary heap over parallel key arrays, ordered as _pops_first says
-    heap_f = np.empty(cap)
-    heap_raw = np.empty(cap)
-    heap_g = np.empty(cap)
-    heap_idx = np.empty(cap, dtype=np.int64)
+    # the node and OPEN arrays, as rows of one integer and one float table
+    ints = np.empty((6, cap), dtype=np.int64)
+    floats = np.empty((5, cap))
+    node_key, node_v, node_iv, node_layer, node_parent, heap_idx = (
+        ints[0], ints[1], ints[2], ints[3], ints[4], ints[5])  # fmt: skip
+    # OPEN is a binary heap over parallel key arrays, ordered as _pops_first says
+    node_g, node_dep, heap_f, heap_raw, heap_g = (
+        floats[0], floats[1], floats[2], floats[3], floats[4])  # fmt: skip
     # the start state: first safe interval of the start vertex must contain t = 0
     s_slot = v_slot[start]
     if s_slot >= 0:
@@ -629,17 +637,12 @@ def _search(
             break
         while cap < counts[3]:
             cap *= 2
-        node_v = _grow_i(node_v, cap)
-        node_key = _grow_i(node_key, cap)
-        node_iv = _grow_i(node_iv, cap)
-        node_layer = _grow_i(node_layer, cap)
-        node_parent = _grow_i(node_parent, cap)
-        node_g = _grow_f(node_g, cap)
-        node_dep = _grow_f(node_dep, cap)
-        heap_f = _grow_f(heap_f, cap)
-        heap_raw = _grow_f(heap_raw, cap)
-        heap_g = _grow_f(heap_g, cap)
-        heap_idx = _grow_i(heap_idx, cap)
+        ints = _grow_i(ints, cap)
+        floats = _grow_f(floats, cap)
+        node_key, node_v, node_iv, node_layer, node_parent, heap_idx = (
+            ints[0], ints[1], ints[2], ints[3], ints[4], ints[5])  # fmt: skip
+        node_g, node_dep, heap_f, heap_raw, heap_g = (
+            floats[0], floats[1], floats[2], floats[3], floats[4])  # fmt: skip
     n_nodes = counts[0]
     expanded = counts[2]
     if outcome == _REACHED:
@@ -846,15 +849,17 @@ def _pops_first(f1, r1, g1, i1, f2, r2, g2, i2):
 
 @njit(cache=True)
 def _grow_i(a, cap):
-    out = np.empty(cap, dtype=np.int64)
-    out[: a.shape[0]] = a
+    """The integer table ``a`` (rows, n) widened to (rows, cap), its columns kept."""
+    out = np.empty((a.shape[0], cap), dtype=np.int64)
+    out[:, : a.shape[1]] = a
     return out
 
 
 @njit(cache=True)
 def _grow_f(a, cap):
-    out = np.empty(cap)
-    out[: a.shape[0]] = a
+    """The float table ``a`` (rows, n) widened to (rows, cap), its columns kept."""
+    out = np.empty((a.shape[0], cap))
+    out[:, : a.shape[1]] = a
     return out
 
 
