@@ -172,10 +172,26 @@ _OK, _NO_PATH, _BAD_FINAL, _OVERLAP, _BAD_STAY = 0, 1, 2, 3, 4
 
 @njit(cache=True)
 def _by_key_then_time(key, t1):
-    """Order of rows sorted by key, then start time (both stable)."""
-    o1 = np.argsort(t1, kind="mergesort")
-    o2 = np.argsort(key[o1], kind="mergesort")
-    return o1[o2]
+    """Order of rows sorted by key, then start time, then row (a stable sort); an
+    insertion sort for the few rows a search usually has."""
+    m = key.shape[0]
+    if m > 32:
+        o1 = np.argsort(t1, kind="mergesort")
+        o2 = np.argsort(key[o1], kind="mergesort")
+        return o1[o2]
+    order = np.empty(m, dtype=np.int64)
+    for i in range(m):
+        k = key[i]
+        t = t1[i]
+        j = i
+        while j > 0:
+            p = order[j - 1]
+            if key[p] < k or (key[p] == k and t1[p] <= t):
+                break
+            order[j] = p
+            j -= 1
+        order[j] = i
+    return order
 
 
 @njit(cache=True)
@@ -183,12 +199,14 @@ def _interval_tables(keys, t1, t2, slot, start_key, as_safe):
     """Per distinct key (in sorted order) its merged intervals, or with ``as_safe`` their
     complement in [0, inf) (a key equal to ``start_key`` keeps the instant [0, 0] when an
     unsafe interval starts at 0, so the agent may leave its start at once, as in the
-    reference). Writes each key's slot into ``slot``; returns (ids, ptr, intervals, most)."""
+    reference). Writes each key's slot into ``slot``; returns (ids, ptr, intervals, most),
+    the intervals (n, 3) with their end repeated in the last column (the search states of
+    :func:`_vertex_pieces` without stay constraints)."""
     m = keys.shape[0]
     order = _by_key_then_time(keys, t1)
     ids = np.empty(m, dtype=np.int64)
     ptr = np.zeros(m + 1, dtype=np.int64)
-    out = np.empty((2 * m + 1, 2))
+    out = np.empty((2 * m + 1, 3))
     n_ids = 0
     n_out = 0
     most = 1
@@ -211,14 +229,13 @@ def _interval_tables(keys, t1, t2, slot, start_key, as_safe):
             r += 1
         if as_safe:
             # complement, written over the merged intervals from the front (one safe
-            # interval never runs ahead of the unsafe one it precedes)
+            # interval never runs ahead of the unsafe one it precedes, which is read first)
             n_unsafe = n_out - mstart
-            tmp = out[mstart:n_out].copy()
             n_out = mstart
             cur = 0.0
             for q in range(n_unsafe):
-                a = tmp[q, 0]
-                b = tmp[q, 1]
+                a = out[mstart + q, 0]
+                b = out[mstart + q, 1]
                 if a > cur:
                     out[n_out, 0] = cur
                     out[n_out, 1] = a
@@ -232,6 +249,8 @@ def _interval_tables(keys, t1, t2, slot, start_key, as_safe):
                 out[n_out, 0] = cur
                 out[n_out, 1] = INF
                 n_out += 1
+        for q in range(first_out, n_out):
+            out[q, 2] = out[q, 1]
         slot[key] = n_ids
         ids[n_ids] = key
         n_ids += 1
@@ -253,15 +272,12 @@ def _vertex_pieces(ids, ptr, iv, most, sk, sa, sb, slot):
     ns = sk.shape[0]
     n0 = ids.shape[0]
     if ns == 0:
-        out = np.empty((iv.shape[0], 3))
-        out[:, 0] = iv[:, 0]
-        out[:, 1] = iv[:, 1]
-        out[:, 2] = iv[:, 1]
-        return ids, ptr, out, most
+        return ids, ptr, iv, most  # iv's last column already repeats each end
     order = _by_key_then_time(sk, sa)
     # the vertices: constrained ones first, then those with only stays
     keys = np.empty(n0 + ns, dtype=np.int64)
-    keys[:n0] = ids
+    for q in range(n0):
+        keys[q] = ids[q]
     n_keys = n0
     for q in range(ns):
         x = sk[order[q]]
@@ -275,12 +291,13 @@ def _vertex_pieces(ids, ptr, iv, most, sk, sa, sb, slot):
     base = np.empty((1, 2))
     base[0, 0] = 0.0
     base[0, 1] = INF
+    xa = np.empty(ns)
+    xb = np.empty(ns)
+    suf = np.empty(ns + 1)
     for kk in range(n_keys):
         x = keys[kk]
         ivs = iv[ptr[kk] : ptr[kk + 1]] if kk < n0 else base
         # this vertex's stays, by A, with the suffix minimum of B
-        xa = np.empty(ns)
-        xb = np.empty(ns)
         m = 0
         for q in range(ns):
             r = order[q]
@@ -288,7 +305,7 @@ def _vertex_pieces(ids, ptr, iv, most, sk, sa, sb, slot):
                 xa[m] = sa[r]
                 xb[m] = sb[r] - 2.0 * EPS  # gone before B, beyond the search's slack
                 m += 1
-        suf = np.full(m + 1, INF)
+        suf[m] = INF
         for j in range(m - 1, -1, -1):
             suf[j] = min(xb[j], suf[j + 1])
         first = n_out
@@ -341,16 +358,11 @@ def _sipp_array(C, indptr, targets, lengths, inv_speed, h_goal, start, goal,
             no, no, nof, nof, nof, np.zeros(1), best, 0.0, coords, 0.0,
         )  # fmt: skip
         return _OK, -1, -1, found, verts, times, cost, expanded, best
-    vk = np.empty(m, dtype=np.int64)
-    vt1 = np.empty(m)
-    vt2 = np.empty(m)
-    ek = np.empty(m, dtype=np.int64)
-    et1 = np.empty(m)
-    et2 = np.empty(m)
-    lm_rows = np.empty(m, dtype=np.int64)
-    sk = np.empty(m, dtype=np.int64)
-    sa = np.empty(m)
-    sb = np.empty(m)
+    # the rows by kind, as rows of one integer and one float table (two allocations)
+    ints = np.empty((4, m), dtype=np.int64)
+    floats = np.empty((6, m))
+    vk, ek, lm_rows, sk = ints[0], ints[1], ints[2], ints[3]
+    vt1, vt2, et1, et2, sa, sb = floats[0], floats[1], floats[2], floats[3], floats[4], floats[5]
     nv = 0
     ne = 0
     nl = 0
@@ -394,14 +406,19 @@ def _sipp_array(C, indptr, targets, lengths, inv_speed, h_goal, start, goal,
                 et2[ne] = C[r, 4]
                 ne += 1
     # landmarks by window; of two nested windows on one move keep the inner one
-    lm_t1 = np.empty(nl)
-    lm_t2 = np.empty(nl)
-    lm_u = np.empty(nl, dtype=np.int64)
-    lm_v = np.empty(nl, dtype=np.int64)
-    lm_e = np.empty(nl, dtype=np.int64)
-    lm_row = np.empty(nl, dtype=np.int64)
+    lm_t1 = nof
+    lm_t2 = nof
+    lm_u = no
+    lm_v = no
+    lm_e = no
     n_lm = 0
     if nl > 0:
+        lm_t1 = np.empty(nl)
+        lm_t2 = np.empty(nl)
+        lm_u = np.empty(nl, dtype=np.int64)
+        lm_v = np.empty(nl, dtype=np.int64)
+        lm_e = np.empty(nl, dtype=np.int64)
+        lm_row = np.empty(nl, dtype=np.int64)
         rows = lm_rows[:nl]
         o1 = np.argsort(C[rows, 4], kind="mergesort")
         o2 = np.argsort(C[rows[o1], 3], kind="mergesort")

@@ -66,12 +66,15 @@ GROUPS = [
     ("grid3d-k3", _grid3d, 3, 1.3),
     ("roadmap", _roadmap, 2, 1.0),
     ("grid40-k4", _grid_big, 4, 1.0),
+    ("grid2d-k3-many", _grid2d, 3, 1.0),
 ]
 
 #: calls per group (fewer on the big grid)
-CALLS = {"grid40-k4": 12}
+CALLS = {"grid40-k4": 12, "grid2d-k3-many": 40}
 #: groups whose calls cross the whole grid
 FAR = ("grid40-k4",)
+#: groups whose calls have many constraints
+MANY = ("grid2d-k3-many",)
 
 
 def _time(rng) -> float:
@@ -81,7 +84,7 @@ def _time(rng) -> float:
     return float(rng.uniform(0.0, 12.0))
 
 
-def _constraints(rng, graph, start: int, goal: int, path) -> np.ndarray:
+def _constraints(rng, graph, start: int, goal: int, path, many: bool = False) -> np.ndarray:
     """A random constraint array near the free path ``path`` (vertices, departure times)."""
     verts, times = path
     near = set(int(v) for v in verts)
@@ -90,10 +93,11 @@ def _constraints(rng, graph, start: int, goal: int, path) -> np.ndarray:
     near = sorted(near)
     rows = []
     m = int(rng.integers(0, 9)) if rng.random() < 0.8 else int(rng.integers(10, 30))
+    if many:  # more rows of one kind than the kernel sorts by insertion
+        m = int(rng.integers(40, 90))
     for _ in range(m):
-        kind = rng.choice(
-            ["vertex", "move", "stay", "landmark", "final"], p=[0.3, 0.3, 0.2, 0.15, 0.05]
-        )
+        kinds = [0.4, 0.4, 0.2, 0.0, 0.0] if many else [0.3, 0.3, 0.2, 0.15, 0.05]
+        kind = rng.choice(["vertex", "move", "stay", "landmark", "final"], p=kinds)
         if kind in ("move", "landmark") and len(verts) > 1 and rng.random() < 0.7:
             i = int(rng.integers(0, len(verts) - 1))
             u, v = int(verts[i]), int(verts[i + 1])
@@ -148,7 +152,7 @@ def _digest(name: str, make, k: int, speed: float) -> str:
             start, goal = start % 40, n - 1 - goal % 40
         free = sipp(graph, dist, start, goal, [], speed, ws)
         path = (free.vertices, free.times) if np.isfinite(free.cost) else ([start], [0.0])
-        arr = _constraints(rng, graph, start, goal, path)
+        arr = _constraints(rng, graph, start, goal, path, name in MANY)
         h.update(arr.tobytes())
         try:
             p = sipp(graph, dist, start, goal, arr, speed, ws)
@@ -174,6 +178,7 @@ PINNED: dict[str, str] = {
     "grid3d-k3": "1a39a8d1f15f11d3e0e9a951739b4376e5615837052b7c11e2c7d0f769bce69b",
     "roadmap": "beaa8f4583c467a3e59466885d74f1e8806a96cc9d307fc1c223156ca05589ed",
     "grid40-k4": "8a0b418a4e49f52db0ee6bcf79059495be8ae21a6d8fc18c3ec9885babdde90e",
+    "grid2d-k3-many": "a7f32017ce77c0cd8add80f15b30dbaea70beb4ff21408b0f579f655352823bf",
 }
 
 
