@@ -553,6 +553,16 @@ def _h(v, g, layer, n_lm, h_goal, inv_speed, lm_u, coords, lm_t1, tail, goal_t0)
     return max(max(g + to_u, lm_t1[layer]) + tail[layer], goal_t0), raw
 
 
+#: _search_loop's outcomes: OPEN ran empty, the goal was popped, the node arrays are full
+_EXHAUSTED, _REACHED, _GROW = 0, 1, 2
+#: rows of the search's integer table: per node its state key, vertex, safe interval
+#: piece, landmarks met and parent; and OPEN's node indices
+_KEY, _V, _IV, _LAYER, _PARENT, _HEAP_IDX = 0, 1, 2, 3, 4, 5
+#: rows of the search's float table: per node its arrival (g) and departure from the
+#: parent; and OPEN's keys (f, raw f, g on the 1e-8 s grid)
+_G, _DEP, _HEAP_F, _HEAP_RAW, _HEAP_G = 0, 1, 2, 3, 4
+
+
 @njit(cache=True)
 def _sipp_kernel(
     indptr, targets, lengths, inv_speed, h_goal, start, goal,
@@ -560,85 +570,38 @@ def _sipp_kernel(
     lm_u, lm_v, lm_t1, lm_t2, lm_len, tail, best, goal_t0, coords, goal_after,
 ):  # fmt: skip
     """A* over (vertex, safe interval, landmarks met); ``best`` maps a state to its node
-    (all -1 on entry; cleared again before returning)."""
-    found, verts, times, cost, expanded, n_nodes, node_key = _search(
-        indptr,
-        targets,
-        lengths,
-        inv_speed,
-        h_goal,
-        start,
-        goal,
-        v_slot,
-        v_ptr,
-        v_iv,
-        max_iv,
-        e_slot,
-        e_ptr,
-        e_iv,
-        lm_u,
-        lm_v,
-        lm_t1,
-        lm_t2,
-        lm_len,
-        tail,
-        best,
-        goal_t0,
-        coords,
-        goal_after,
-    )
-    for i in range(n_nodes):
-        best[node_key[i]] = -1
-    return found, verts, times, cost, expanded
-
-
-#: _search_loop's outcomes: OPEN ran empty, the goal was popped, the node arrays are full
-_EXHAUSTED, _REACHED, _GROW = 0, 1, 2
-
-
-@njit(cache=True)
-def _search(
-    indptr, targets, lengths, inv_speed, h_goal, start, goal,
-    v_slot, v_ptr, v_iv, max_iv, e_slot, e_ptr, e_iv,
-    lm_u, lm_v, lm_t1, lm_t2, lm_len, tail, best, goal_t0, coords, goal_after,
-):  # fmt: skip
-    """Set up the node and OPEN arrays and run :func:`_search_loop`, growing the arrays
-    whenever it stops for room; returns (found, vertices, times, cost, expanded, nodes,
-    node keys)."""
+    (all -1 on entry; cleared again before returning). Sets up the node and OPEN tables
+    and runs :func:`_search_loop`, growing the tables whenever it stops for room."""
     n_lm = lm_u.shape[0]
     n_layers = n_lm + 1
     n_slots = max_iv + 1  # slot max_iv: at the goal's last interval but arrived too early
-    cap = 1024
-    # the node and OPEN arrays, as rows of one integer and one float table
-    ints = np.empty((6, cap), dtype=np.int64)
-    floats = np.empty((5, cap))
-    node_key, node_v, node_iv, node_layer, node_parent, heap_idx = (
-        ints[0], ints[1], ints[2], ints[3], ints[4], ints[5])  # fmt: skip
-    # OPEN is a binary heap over parallel key arrays, ordered as _pops_first says
-    node_g, node_dep, heap_f, heap_raw, heap_g = (
-        floats[0], floats[1], floats[2], floats[3], floats[4])  # fmt: skip
     # the start state: first safe interval of the start vertex must contain t = 0
     s_slot = v_slot[start]
     if s_slot >= 0:
         if v_ptr[s_slot + 1] == v_ptr[s_slot] or v_iv[v_ptr[s_slot], 0] > 0.0:
-            return False, np.zeros(0, np.int64), np.zeros(0), INF, 0, 0, node_key
-    node_v[0] = start
-    node_iv[0] = 0
-    node_layer[0] = 0
-    node_g[0] = 0.0
-    node_parent[0] = -1
-    node_dep[0] = 0.0
+            return False, np.zeros(0, np.int64), np.zeros(0), INF, 0
+    cap = 1024
+    ints = np.empty((6, cap), dtype=np.int64)  # rows _KEY ... _HEAP_IDX
+    floats = np.empty((5, cap))  # rows _G ... _HEAP_G
+    ints[_V, 0] = start
+    ints[_IV, 0] = 0
+    ints[_LAYER, 0] = 0
+    floats[_G, 0] = 0.0
+    ints[_PARENT, 0] = -1
+    floats[_DEP, 0] = 0.0
     slot0 = 0
     end0 = INF if s_slot < 0 else v_iv[v_ptr[s_slot], 1]
     if start == goal and n_lm == 0 and end0 == INF and goal_after > 0.0:
         slot0 = max_iv  # parked at the goal from t = 0, but the final arrival must be later
-    node_key[0] = (start * n_slots + slot0) * n_layers
-    best[node_key[0]] = 0
+    key0 = (start * n_slots + slot0) * n_layers
+    ints[_KEY, 0] = key0
+    best[key0] = 0
     f0, raw0 = _h(start, 0.0, 0, n_lm, h_goal, inv_speed, lm_u, coords, lm_t1, tail, goal_t0)
-    heap_f[0] = _q(f0)
-    heap_raw[0] = _q(raw0)
-    heap_g[0] = 0.0
-    heap_idx[0] = 0
+    # OPEN: a binary heap over the _HEAP_* rows, ordered as _pops_first says
+    floats[_HEAP_F, 0] = _q(f0)
+    floats[_HEAP_RAW, 0] = _q(raw0)
+    floats[_HEAP_G, 0] = 0.0
+    ints[_HEAP_IDX, 0] = 0
     counts = np.zeros(4, dtype=np.int64)  # nodes, OPEN entries, expansions, room needed
     counts[0] = 1
     counts[1] = 1
@@ -647,8 +610,7 @@ def _search(
             indptr, targets, lengths, inv_speed, h_goal, goal,
             v_slot, v_ptr, v_iv, max_iv, e_slot, e_ptr, e_iv,
             lm_u, lm_v, lm_t1, lm_t2, tail, best, goal_t0, coords, goal_after,
-            node_key, node_v, node_iv, node_layer, node_g, node_parent, node_dep,
-            heap_f, heap_raw, heap_g, heap_idx, counts,
+            ints, floats, counts,
         )  # fmt: skip
         if outcome != _GROW:
             break
@@ -656,16 +618,17 @@ def _search(
             cap *= 2
         ints = _grow_i(ints, cap)
         floats = _grow_f(floats, cap)
-        node_key, node_v, node_iv, node_layer, node_parent, heap_idx = (
-            ints[0], ints[1], ints[2], ints[3], ints[4], ints[5])  # fmt: skip
-        node_g, node_dep, heap_f, heap_raw, heap_g = (
-            floats[0], floats[1], floats[2], floats[3], floats[4])  # fmt: skip
     n_nodes = counts[0]
     expanded = counts[2]
-    if outcome == _REACHED:
-        verts, times = _reconstruct_kernel(idx, node_v, node_g, node_parent, node_dep)
-        return True, verts, times, node_g[idx], expanded, n_nodes, node_key
-    return False, np.zeros(0, np.int64), np.zeros(0), INF, expanded, n_nodes, node_key
+    found = outcome == _REACHED
+    if found:
+        verts, times = _reconstruct_kernel(idx, ints[_V], floats[_G], ints[_PARENT], floats[_DEP])
+        cost = floats[_G, idx]
+    else:
+        verts, times, cost = np.zeros(0, np.int64), np.zeros(0), INF
+    for i in range(n_nodes):
+        best[ints[_KEY, i]] = -1
+    return found, verts, times, cost, expanded
 
 
 @njit(cache=True)
@@ -673,18 +636,22 @@ def _search_loop(
     indptr, targets, lengths, inv_speed, h_goal, goal,
     v_slot, v_ptr, v_iv, max_iv, e_slot, e_ptr, e_iv,
     lm_u, lm_v, lm_t1, lm_t2, tail, best, goal_t0, coords, goal_after,
-    node_key, node_v, node_iv, node_layer, node_g, node_parent, node_dep,
-    heap_f, heap_raw, heap_g, heap_idx, counts,
+    ints, floats, counts,
 ):  # fmt: skip
-    """The A* loop over fixed-size node and OPEN arrays (no array is replaced inside it,
-    which keeps numba's reference counting out of the loop). ``counts`` holds (nodes,
-    OPEN entries, expansions, room needed) and is updated in place. Returns (outcome,
+    """The A* loop over fixed-size node and OPEN tables (``ints``: rows _KEY ... _HEAP_IDX,
+    ``floats``: rows _G ... _HEAP_G, viewed once on entry; no array is replaced inside the
+    loop, which keeps numba's reference counting out of it). ``counts`` holds (nodes, OPEN
+    entries, expansions, room needed) and is updated in place. Returns (outcome,
     node): _REACHED with the goal's node, _EXHAUSTED, or _GROW before an expansion that
     might not fit (``counts[3]``: the capacity it needs); calling again resumes."""
     n_lm = lm_u.shape[0]
     n_layers = n_lm + 1
     n_slots = max_iv + 1
-    cap = node_v.shape[0]
+    cap = ints.shape[1]
+    node_key, node_v, node_iv = ints[_KEY], ints[_V], ints[_IV]
+    node_layer, node_parent, heap_idx = ints[_LAYER], ints[_PARENT], ints[_HEAP_IDX]
+    node_g, node_dep = floats[_G], floats[_DEP]
+    heap_f, heap_raw, heap_g = floats[_HEAP_F], floats[_HEAP_RAW], floats[_HEAP_G]
     n_nodes = counts[0]
     n_heap = counts[1]
     expanded = counts[2]
