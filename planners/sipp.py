@@ -195,6 +195,33 @@ def _by_key_then_time(key, t1):
 
 
 @njit(cache=True)
+def _landmark_order(C, rows):
+    """The constraint rows ``rows`` sorted by window start, then end, then position (a
+    stable insertion sort; two stable mergesorts above 32 rows)."""
+    m = rows.shape[0]
+    order = np.empty(m, dtype=np.int64)
+    if m > 32:
+        o1 = np.argsort(C[rows, 4], kind="mergesort")
+        o2 = np.argsort(C[rows[o1], 3], kind="mergesort")
+        for q in range(m):
+            order[q] = rows[o1[o2[q]]]
+        return order
+    for i in range(m):
+        r = rows[i]
+        t1 = C[r, 3]
+        t2 = C[r, 4]
+        j = i
+        while j > 0:
+            p = order[j - 1]
+            if C[p, 3] < t1 or (C[p, 3] == t1 and C[p, 4] <= t2):
+                break
+            order[j] = p
+            j -= 1
+        order[j] = r
+    return order
+
+
+@njit(cache=True)
 def _interval_tables(keys, t1, t2, slot, start_key, as_safe):
     """Per distinct key (in sorted order) its merged intervals, or with ``as_safe`` their
     complement in [0, inf) (a key equal to ``start_key`` keeps the instant [0, 0] when an
@@ -419,11 +446,9 @@ def _sipp_array(C, indptr, targets, lengths, inv_speed, h_goal, start, goal,
         lm_v = np.empty(nl, dtype=np.int64)
         lm_e = np.empty(nl, dtype=np.int64)
         lm_row = np.empty(nl, dtype=np.int64)
-        rows = lm_rows[:nl]
-        o1 = np.argsort(C[rows, 4], kind="mergesort")
-        o2 = np.argsort(C[rows[o1], 3], kind="mergesort")
+        order = _landmark_order(C, lm_rows[:nl])
         for q in range(nl):
-            r = rows[o1[o2[q]]]
+            r = order[q]
             u = int(C[r, 1])
             v = int(C[r, 2])
             t1 = C[r, 3]
@@ -456,13 +481,16 @@ def _sipp_array(C, indptr, targets, lengths, inv_speed, h_goal, start, goal,
                 lm_e[n_lm] = e
                 lm_row[n_lm] = r
                 n_lm += 1
-        if n_lm > 1:  # a replaced window may start later than the next one
-            o = np.argsort(lm_t1[:n_lm], kind="mergesort")
-            lm_u[:n_lm] = lm_u[o]
-            lm_v[:n_lm] = lm_v[o]
-            lm_t1[:n_lm] = lm_t1[o]
-            lm_t2[:n_lm] = lm_t2[o]
-            lm_e[:n_lm] = lm_e[o]
+        # a replaced window may start later than the next one: a stable insertion sort
+        # by start
+        for i in range(1, n_lm):
+            u, v, t1, t2, e = lm_u[i], lm_v[i], lm_t1[i], lm_t2[i], lm_e[i]
+            j = i
+            while j > 0 and lm_t1[j - 1] > t1:
+                lm_u[j], lm_v[j], lm_t1[j] = lm_u[j - 1], lm_v[j - 1], lm_t1[j - 1]
+                lm_t2[j], lm_e[j] = lm_t2[j - 1], lm_e[j - 1]
+                j -= 1
+            lm_u[j], lm_v[j], lm_t1[j], lm_t2[j], lm_e[j] = u, v, t1, t2, e
     lm_u = lm_u[:n_lm]
     lm_v = lm_v[:n_lm]
     lm_t1 = lm_t1[:n_lm]
