@@ -495,14 +495,22 @@ def _sipp_array(C, indptr, targets, lengths, inv_speed, h_goal, start, goal,
     lm_v = lm_v[:n_lm]
     lm_t1 = lm_t1[:n_lm]
     lm_t2 = lm_t2[:n_lm]
-    # vertex safe intervals and move intervals, by slot
-    # (run-time flags, not literals: numba would compile _interval_tables once per literal)
-    v_ids, v_ptr, v_iv2, max_iv = _interval_tables(vk[:nv], vt1[:nv], vt2[:nv], v_slot, start,
-                                                   np.bool_(True))  # fmt: skip
-    v_ids, v_ptr, v_iv, max_iv = _vertex_pieces(v_ids, v_ptr, v_iv2, max_iv, sk[:ns], sa[:ns],
-                                                sb[:ns], v_slot)  # fmt: skip
-    e_ids, e_ptr, e_iv, _ = _interval_tables(ek[:ne], et1[:ne], et2[:ne], e_slot, np.int64(-1),
-                                             np.bool_(False))  # fmt: skip
+    # vertex safe intervals and move intervals, by slot (empty tables without rows; run-time
+    # flags, not literals: numba would compile _interval_tables once per literal)
+    ptr0 = np.zeros(1, dtype=np.int64)
+    iv0 = np.empty((0, 3))
+    v_ids, v_ptr, v_iv2, max_iv = no, ptr0, iv0, np.int64(1)
+    if nv > 0:
+        v_ids, v_ptr, v_iv2, max_iv = _interval_tables(vk[:nv], vt1[:nv], vt2[:nv], v_slot,
+                                                       start, np.bool_(True))  # fmt: skip
+    v_iv = v_iv2
+    if ns > 0:
+        v_ids, v_ptr, v_iv, max_iv = _vertex_pieces(v_ids, v_ptr, v_iv2, max_iv, sk[:ns],
+                                                    sa[:ns], sb[:ns], v_slot)  # fmt: skip
+    e_ids, e_ptr, e_iv = no, ptr0, iv0
+    if ne > 0:
+        e_ids, e_ptr, e_iv, _ = _interval_tables(ek[:ne], et1[:ne], et2[:ne], e_slot,
+                                                 np.int64(-1), np.bool_(False))  # fmt: skip
     status = _OK
     goal_t0 = 0.0  # the goal's last safe interval starts here: no arrival to stay before
     gs = v_slot[goal]
