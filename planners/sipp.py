@@ -29,7 +29,6 @@ can return a path at most 1e-8 s longer than the optimum.
 
 from __future__ import annotations
 
-import heapq
 import math
 from dataclasses import dataclass
 
@@ -236,10 +235,53 @@ _OK, _NO_PATH, _BAD_FINAL, _OVERLAP, _BAD_STAY = 0, 1, 2, 3, 4
 
 @njit(cache=True)
 def _by_key_then_time(key, t1):
-    """Order of rows sorted by key, then start time (both stable)."""
-    o1 = np.argsort(t1, kind="mergesort")
-    o2 = np.argsort(key[o1], kind="mergesort")
-    return o1[o2]
+    """Order of rows sorted by key, then start time, then row (a stable sort); an
+    insertion sort for the few rows a search usually has."""
+    m = key.shape[0]
+    if m > 32:
+        o1 = np.argsort(t1, kind="mergesort")
+        o2 = np.argsort(key[o1], kind="mergesort")
+        return o1[o2]
+    order = np.empty(m, dtype=np.int64)
+    for i in range(m):
+        k = key[i]
+        t = t1[i]
+        j = i
+        while j > 0:
+            p = order[j - 1]
+            if key[p] < k or (key[p] == k and t1[p] <= t):
+                break
+            order[j] = p
+            j -= 1
+        order[j] = i
+    return order
+
+
+@njit(cache=True)
+def _landmark_order(C, rows):
+    """The constraint rows ``rows`` sorted by window start, then end, then position (a
+    stable insertion sort; two stable mergesorts above 32 rows)."""
+    m = rows.shape[0]
+    order = np.empty(m, dtype=np.int64)
+    if m > 32:
+        o1 = np.argsort(C[rows, 4], kind="mergesort")
+        o2 = np.argsort(C[rows[o1], 3], kind="mergesort")
+        for q in range(m):
+            order[q] = rows[o1[o2[q]]]
+        return order
+    for i in range(m):
+        r = rows[i]
+        t1 = C[r, 3]
+        t2 = C[r, 4]
+        j = i
+        while j > 0:
+            p = order[j - 1]
+            if C[p, 3] < t1 or (C[p, 3] == t1 and C[p, 4] <= t2):
+                break
+            order[j] = p
+            j -= 1
+        order[j] = r
+    return order
 
 
 @njit(cache=True)
@@ -247,12 +289,14 @@ def _interval_tables(keys, t1, t2, slot, start_key, as_safe):
     """Per distinct key (in sorted order) its merged intervals, or with ``as_safe`` their
     complement in [0, inf) (a key equal to ``start_key`` keeps the instant [0, 0] when an
     unsafe interval starts at 0, so the agent may leave its start at once, as in the
-    reference). Writes each key's slot into ``slot``; returns (ids, ptr, intervals, most)."""
+    reference). Writes each key's slot into ``slot``; returns (ids, ptr, intervals, most),
+    the intervals (n, 3) with their end repeated in the last column (the search states of
+    :func:`_vertex_pieces` without stay constraints)."""
     m = keys.shape[0]
     order = _by_key_then_time(keys, t1)
     ids = np.empty(m, dtype=np.int64)
     ptr = np.zeros(m + 1, dtype=np.int64)
-    out = np.empty((2 * m + 1, 2))
+    out = np.empty((2 * m + 1, 3))
     n_ids = 0
     n_out = 0
     most = 1
@@ -275,14 +319,13 @@ def _interval_tables(keys, t1, t2, slot, start_key, as_safe):
             r += 1
         if as_safe:
             # complement, written over the merged intervals from the front (one safe
-            # interval never runs ahead of the unsafe one it precedes)
+            # interval never runs ahead of the unsafe one it precedes, which is read first)
             n_unsafe = n_out - mstart
-            tmp = out[mstart:n_out].copy()
             n_out = mstart
             cur = 0.0
             for q in range(n_unsafe):
-                a = tmp[q, 0]
-                b = tmp[q, 1]
+                a = out[mstart + q, 0]
+                b = out[mstart + q, 1]
                 if a > cur:
                     out[n_out, 0] = cur
                     out[n_out, 1] = a
@@ -296,6 +339,8 @@ def _interval_tables(keys, t1, t2, slot, start_key, as_safe):
                 out[n_out, 0] = cur
                 out[n_out, 1] = INF
                 n_out += 1
+        for q in range(first_out, n_out):
+            out[q, 2] = out[q, 1]
         slot[key] = n_ids
         ids[n_ids] = key
         n_ids += 1
@@ -317,15 +362,12 @@ def _vertex_pieces(ids, ptr, iv, most, sk, sa, sb, slot):
     ns = sk.shape[0]
     n0 = ids.shape[0]
     if ns == 0:
-        out = np.empty((iv.shape[0], 3))
-        out[:, 0] = iv[:, 0]
-        out[:, 1] = iv[:, 1]
-        out[:, 2] = iv[:, 1]
-        return ids, ptr, out, most
+        return ids, ptr, iv, most  # iv's last column already repeats each end
     order = _by_key_then_time(sk, sa)
     # the vertices: constrained ones first, then those with only stays
     keys = np.empty(n0 + ns, dtype=np.int64)
-    keys[:n0] = ids
+    for q in range(n0):
+        keys[q] = ids[q]
     n_keys = n0
     for q in range(ns):
         x = sk[order[q]]
@@ -339,12 +381,13 @@ def _vertex_pieces(ids, ptr, iv, most, sk, sa, sb, slot):
     base = np.empty((1, 2))
     base[0, 0] = 0.0
     base[0, 1] = INF
+    xa = np.empty(ns)
+    xb = np.empty(ns)
+    suf = np.empty(ns + 1)
     for kk in range(n_keys):
         x = keys[kk]
         ivs = iv[ptr[kk] : ptr[kk + 1]] if kk < n0 else base
         # this vertex's stays, by A, with the suffix minimum of B
-        xa = np.empty(ns)
-        xb = np.empty(ns)
         m = 0
         for q in range(ns):
             r = order[q]
@@ -352,7 +395,7 @@ def _vertex_pieces(ids, ptr, iv, most, sk, sa, sb, slot):
                 xa[m] = sa[r]
                 xb[m] = sb[r] - 2.0 * EPS  # gone before B, beyond the search's slack
                 m += 1
-        suf = np.full(m + 1, INF)
+        suf[m] = INF
         for j in range(m - 1, -1, -1):
             suf[j] = min(xb[j], suf[j + 1])
         first = n_out
@@ -395,16 +438,21 @@ def _sipp_array(C, indptr, targets, lengths, inv_speed, h_goal, start, goal,
     m = C.shape[0]
     no = np.zeros(0, np.int64)
     nof = np.zeros(0)
-    vk = np.empty(m, dtype=np.int64)
-    vt1 = np.empty(m)
-    vt2 = np.empty(m)
-    ek = np.empty(m, dtype=np.int64)
-    et1 = np.empty(m)
-    et2 = np.empty(m)
-    lm_rows = np.empty(m, dtype=np.int64)
-    sk = np.empty(m, dtype=np.int64)
-    sa = np.empty(m)
-    sb = np.empty(m)
+    if m == 0:  # no constraints: no tables to build, one safe interval everywhere
+        need = (indptr.shape[0] - 1) * 2
+        if best.shape[0] < need:
+            best = np.full(need, -1, dtype=np.int64)
+        found, verts, times, cost, expanded = _sipp_kernel(
+            indptr, targets, lengths, inv_speed, h_goal, start, goal,
+            v_slot, no, np.empty((0, 3)), np.int64(1), e_slot, no, np.empty((0, 2)),
+            no, no, nof, nof, nof, np.zeros(1), best, 0.0, coords, 0.0,
+        )  # fmt: skip
+        return _OK, -1, -1, found, verts, times, cost, expanded, best
+    # the rows by kind, as rows of one integer and one float table (two allocations)
+    ints = np.empty((4, m), dtype=np.int64)
+    floats = np.empty((6, m))
+    vk, ek, lm_rows, sk = ints[0], ints[1], ints[2], ints[3]
+    vt1, vt2, et1, et2, sa, sb = floats[0], floats[1], floats[2], floats[3], floats[4], floats[5]
     nv = 0
     ne = 0
     nl = 0
@@ -448,19 +496,22 @@ def _sipp_array(C, indptr, targets, lengths, inv_speed, h_goal, start, goal,
                 et2[ne] = C[r, 4]
                 ne += 1
     # landmarks by window; of two nested windows on one move keep the inner one
-    lm_t1 = np.empty(nl)
-    lm_t2 = np.empty(nl)
-    lm_u = np.empty(nl, dtype=np.int64)
-    lm_v = np.empty(nl, dtype=np.int64)
-    lm_e = np.empty(nl, dtype=np.int64)
-    lm_row = np.empty(nl, dtype=np.int64)
+    lm_t1 = nof
+    lm_t2 = nof
+    lm_u = no
+    lm_v = no
+    lm_e = no
     n_lm = 0
     if nl > 0:
-        rows = lm_rows[:nl]
-        o1 = np.argsort(C[rows, 4], kind="mergesort")
-        o2 = np.argsort(C[rows[o1], 3], kind="mergesort")
+        lm_t1 = np.empty(nl)
+        lm_t2 = np.empty(nl)
+        lm_u = np.empty(nl, dtype=np.int64)
+        lm_v = np.empty(nl, dtype=np.int64)
+        lm_e = np.empty(nl, dtype=np.int64)
+        lm_row = np.empty(nl, dtype=np.int64)
+        order = _landmark_order(C, lm_rows[:nl])
         for q in range(nl):
-            r = rows[o1[o2[q]]]
+            r = order[q]
             u = int(C[r, 1])
             v = int(C[r, 2])
             t1 = C[r, 3]
@@ -493,23 +544,36 @@ def _sipp_array(C, indptr, targets, lengths, inv_speed, h_goal, start, goal,
                 lm_e[n_lm] = e
                 lm_row[n_lm] = r
                 n_lm += 1
-        if n_lm > 1:  # a replaced window may start later than the next one
-            o = np.argsort(lm_t1[:n_lm], kind="mergesort")
-            lm_u[:n_lm] = lm_u[o]
-            lm_v[:n_lm] = lm_v[o]
-            lm_t1[:n_lm] = lm_t1[o]
-            lm_t2[:n_lm] = lm_t2[o]
-            lm_e[:n_lm] = lm_e[o]
+        # a replaced window may start later than the next one: a stable insertion sort
+        # by start
+        for i in range(1, n_lm):
+            u, v, t1, t2, e = lm_u[i], lm_v[i], lm_t1[i], lm_t2[i], lm_e[i]
+            j = i
+            while j > 0 and lm_t1[j - 1] > t1:
+                lm_u[j], lm_v[j], lm_t1[j] = lm_u[j - 1], lm_v[j - 1], lm_t1[j - 1]
+                lm_t2[j], lm_e[j] = lm_t2[j - 1], lm_e[j - 1]
+                j -= 1
+            lm_u[j], lm_v[j], lm_t1[j], lm_t2[j], lm_e[j] = u, v, t1, t2, e
     lm_u = lm_u[:n_lm]
     lm_v = lm_v[:n_lm]
     lm_t1 = lm_t1[:n_lm]
     lm_t2 = lm_t2[:n_lm]
-    # vertex safe intervals and move intervals, by slot
-    v_ids, v_ptr, v_iv2, max_iv = _interval_tables(vk[:nv], vt1[:nv], vt2[:nv], v_slot, start,
-                                                   True)  # fmt: skip
-    v_ids, v_ptr, v_iv, max_iv = _vertex_pieces(v_ids, v_ptr, v_iv2, max_iv, sk[:ns], sa[:ns],
-                                                sb[:ns], v_slot)  # fmt: skip
-    e_ids, e_ptr, e_iv, _ = _interval_tables(ek[:ne], et1[:ne], et2[:ne], e_slot, -1, False)
+    # vertex safe intervals and move intervals, by slot (empty tables without rows; run-time
+    # flags, not literals: numba would compile _interval_tables once per literal)
+    ptr0 = np.zeros(1, dtype=np.int64)
+    iv0 = np.empty((0, 3))
+    v_ids, v_ptr, v_iv2, max_iv = no, ptr0, iv0, np.int64(1)
+    if nv > 0:
+        v_ids, v_ptr, v_iv2, max_iv = _interval_tables(vk[:nv], vt1[:nv], vt2[:nv], v_slot,
+                                                       start, np.bool_(True))  # fmt: skip
+    v_iv = v_iv2
+    if ns > 0:
+        v_ids, v_ptr, v_iv, max_iv = _vertex_pieces(v_ids, v_ptr, v_iv2, max_iv, sk[:ns],
+                                                    sa[:ns], sb[:ns], v_slot)  # fmt: skip
+    e_ids, e_ptr, e_iv = no, ptr0, iv0
+    if ne > 0:
+        e_ids, e_ptr, e_iv, _ = _interval_tables(ek[:ne], et1[:ne], et2[:ne], e_slot,
+                                                 np.int64(-1), np.bool_(False))  # fmt: skip
     status = _OK
     goal_t0 = 0.0  # the goal's last safe interval starts here: no arrival to stay before
     gs = v_slot[goal]
@@ -588,6 +652,16 @@ def _h(v, g, layer, n_lm, h_goal, inv_speed, lm_u, coords, lm_t1, tail, goal_t0)
     return max(max(g + to_u, lm_t1[layer]) + tail[layer], goal_t0), raw
 
 
+#: _search_loop's outcomes: OPEN ran empty, the goal was popped, the node arrays are full
+_EXHAUSTED, _REACHED, _GROW = 0, 1, 2
+#: rows of the search's integer table: per node its state key, vertex, safe interval
+#: piece, landmarks met and parent; and OPEN's node indices
+_KEY, _V, _IV, _LAYER, _PARENT, _HEAP_IDX = 0, 1, 2, 3, 4, 5
+#: rows of the search's float table: per node its arrival (g) and departure from the
+#: parent; and OPEN's keys (f, raw f, g on the 1e-8 s grid)
+_G, _DEP, _HEAP_F, _HEAP_RAW, _HEAP_G = 0, 1, 2, 3, 4
+
+
 @njit(cache=True)
 def _sipp_kernel(
     indptr, targets, lengths, inv_speed, h_goal, start, goal,
@@ -595,79 +669,136 @@ def _sipp_kernel(
     lm_u, lm_v, lm_t1, lm_t2, lm_len, tail, best, goal_t0, coords, goal_after,
 ):  # fmt: skip
     """A* over (vertex, safe interval, landmarks met); ``best`` maps a state to its node
-    (all -1 on entry; cleared again before returning)."""
-    found, verts, times, cost, expanded, n_nodes, node_key = _search(
-        indptr,
-        targets,
-        lengths,
-        inv_speed,
-        h_goal,
-        start,
-        goal,
-        v_slot,
-        v_ptr,
-        v_iv,
-        max_iv,
-        e_slot,
-        e_ptr,
-        e_iv,
-        lm_u,
-        lm_v,
-        lm_t1,
-        lm_t2,
-        lm_len,
-        tail,
-        best,
-        goal_t0,
-        coords,
-        goal_after,
-    )
-    for i in range(n_nodes):
-        best[node_key[i]] = -1
-    return found, verts, times, cost, expanded
-
-
-@njit(cache=True)
-def _search(
-    indptr, targets, lengths, inv_speed, h_goal, start, goal,
-    v_slot, v_ptr, v_iv, max_iv, e_slot, e_ptr, e_iv,
-    lm_u, lm_v, lm_t1, lm_t2, lm_len, tail, best, goal_t0, coords, goal_after,
-):  # fmt: skip
+    (all -1 on entry; cleared again before returning). Sets up the node and OPEN tables
+    and runs :func:`_search_loop`, growing the tables whenever it stops for room."""
     n_lm = lm_u.shape[0]
     n_layers = n_lm + 1
     n_slots = max_iv + 1  # slot max_iv: at the goal's last interval but arrived too early
-    cap = 1024
-    node_key = np.empty(cap, dtype=np.int64)
-    node_v = np.empty(cap, dtype=np.int64)
-    node_iv = np.empty(cap, dtype=np.int64)
-    node_layer = np.empty(cap, dtype=np.int64)
-    node_g = np.empty(cap)
-    node_parent = np.empty(cap, dtype=np.int64)
-    node_dep = np.empty(cap)
     # the start state: first safe interval of the start vertex must contain t = 0
     s_slot = v_slot[start]
     if s_slot >= 0:
         if v_ptr[s_slot + 1] == v_ptr[s_slot] or v_iv[v_ptr[s_slot], 0] > 0.0:
-            return False, np.zeros(0, np.int64), np.zeros(0), INF, 0, 0, node_key
-    n_nodes = 1
-    node_v[0] = start
-    node_iv[0] = 0
-    node_layer[0] = 0
-    node_g[0] = 0.0
-    node_parent[0] = -1
-    node_dep[0] = 0.0
+            return False, np.zeros(0, np.int64), np.zeros(0), INF, 0
+    cap = 1024
+    ints = np.empty((6, cap), dtype=np.int64)  # rows _KEY ... _HEAP_IDX
+    floats = np.empty((5, cap))  # rows _G ... _HEAP_G
+    ints[_V, 0] = start
+    ints[_IV, 0] = 0
+    ints[_LAYER, 0] = 0
+    floats[_G, 0] = 0.0
+    ints[_PARENT, 0] = -1
+    floats[_DEP, 0] = 0.0
     slot0 = 0
     end0 = INF if s_slot < 0 else v_iv[v_ptr[s_slot], 1]
     if start == goal and n_lm == 0 and end0 == INF and goal_after > 0.0:
         slot0 = max_iv  # parked at the goal from t = 0, but the final arrival must be later
-    node_key[0] = (start * n_slots + slot0) * n_layers
-    best[node_key[0]] = 0
+    key0 = (start * n_slots + slot0) * n_layers
+    ints[_KEY, 0] = key0
+    best[key0] = 0
     f0, raw0 = _h(start, 0.0, 0, n_lm, h_goal, inv_speed, lm_u, coords, lm_t1, tail, goal_t0)
-    heap = [(_q(f0), _q(raw0), 0.0, 0)]
-    expanded = 0
-    while len(heap) > 0:
-        _, _, _, neg_idx = heapq.heappop(heap)
-        idx = -neg_idx
+    # OPEN: a binary heap over the _HEAP_* rows, ordered as _pops_first says
+    floats[_HEAP_F, 0] = _q(f0)
+    floats[_HEAP_RAW, 0] = _q(raw0)
+    floats[_HEAP_G, 0] = 0.0
+    ints[_HEAP_IDX, 0] = 0
+    counts = np.zeros(4, dtype=np.int64)  # nodes, OPEN entries, expansions, room needed
+    counts[0] = 1
+    counts[1] = 1
+    while True:
+        outcome, idx = _search_loop(
+            indptr, targets, lengths, inv_speed, h_goal, goal,
+            v_slot, v_ptr, v_iv, max_iv, e_slot, e_ptr, e_iv,
+            lm_u, lm_v, lm_t1, lm_t2, tail, best, goal_t0, coords, goal_after,
+            ints, floats, counts,
+        )  # fmt: skip
+        if outcome != _GROW:
+            break
+        while cap < counts[3]:
+            cap *= 2
+        ints = _grow_i(ints, cap)
+        floats = _grow_f(floats, cap)
+    n_nodes = counts[0]
+    expanded = counts[2]
+    found = outcome == _REACHED
+    if found:
+        verts, times = _reconstruct_kernel(idx, ints[_V], floats[_G], ints[_PARENT], floats[_DEP])
+        cost = floats[_G, idx]
+    else:
+        verts, times, cost = np.zeros(0, np.int64), np.zeros(0), INF
+    for i in range(n_nodes):
+        best[ints[_KEY, i]] = -1
+    return found, verts, times, cost, expanded
+
+
+@njit(cache=True)
+def _search_loop(
+    indptr, targets, lengths, inv_speed, h_goal, goal,
+    v_slot, v_ptr, v_iv, max_iv, e_slot, e_ptr, e_iv,
+    lm_u, lm_v, lm_t1, lm_t2, tail, best, goal_t0, coords, goal_after,
+    ints, floats, counts,
+):  # fmt: skip
+    """The A* loop over fixed-size node and OPEN tables (``ints``: rows _KEY ... _HEAP_IDX,
+    ``floats``: rows _G ... _HEAP_G, viewed once on entry; no array is replaced inside the
+    loop, which keeps numba's reference counting out of it). ``counts`` holds (nodes, OPEN
+    entries, expansions, room needed) and is updated in place. Returns (outcome,
+    node): _REACHED with the goal's node, _EXHAUSTED, or _GROW before an expansion that
+    might not fit (``counts[3]``: the capacity it needs); calling again resumes."""
+    n_lm = lm_u.shape[0]
+    n_layers = n_lm + 1
+    n_slots = max_iv + 1
+    cap = ints.shape[1]
+    node_key, node_v, node_iv = ints[_KEY], ints[_V], ints[_IV]
+    node_layer, node_parent, heap_idx = ints[_LAYER], ints[_PARENT], ints[_HEAP_IDX]
+    node_g, node_dep = floats[_G], floats[_DEP]
+    heap_f, heap_raw, heap_g = floats[_HEAP_F], floats[_HEAP_RAW], floats[_HEAP_G]
+    n_nodes = counts[0]
+    n_heap = counts[1]
+    expanded = counts[2]
+    while n_heap > 0:
+        idx = heap_idx[0]
+        stale = best[node_key[idx]] != idx
+        if not stale:
+            # children of one expansion: per move, two variants (landmark or not), per
+            # safe interval piece two candidates (early arrival at the goal, or not)
+            v = node_v[idx]
+            need = n_nodes + 4 * (indptr[v + 1] - indptr[v]) * max_iv
+            if need > cap:
+                counts[0] = n_nodes
+                counts[1] = n_heap
+                counts[2] = expanded
+                counts[3] = need
+                return _GROW, -1
+        # pop OPEN's first entry: the last entry sifts down from the root
+        n_heap -= 1
+        if n_heap > 0:
+            lf = heap_f[n_heap]
+            lr = heap_raw[n_heap]
+            lg = heap_g[n_heap]
+            li = heap_idx[n_heap]
+            pos = 0
+            while True:
+                child = 2 * pos + 1
+                if child >= n_heap:
+                    break
+                other = child + 1
+                if other < n_heap and _pops_first(heap_f[other], heap_raw[other], heap_g[other],
+                                                  heap_idx[other], heap_f[child], heap_raw[child],
+                                                  heap_g[child], heap_idx[child]):  # fmt: skip
+                    child = other
+                if not _pops_first(heap_f[child], heap_raw[child], heap_g[child],
+                                   heap_idx[child], lf, lr, lg, li):  # fmt: skip
+                    break
+                heap_f[pos] = heap_f[child]
+                heap_raw[pos] = heap_raw[child]
+                heap_g[pos] = heap_g[child]
+                heap_idx[pos] = heap_idx[child]
+                pos = child
+            heap_f[pos] = lf
+            heap_raw[pos] = lr
+            heap_g[pos] = lg
+            heap_idx[pos] = li
+        if stale:
+            continue
         g = node_g[idx]
         v = node_v[idx]
         layer = node_layer[idx]
@@ -676,12 +807,12 @@ def _search(
             v_end = v_iv[v_ptr[vs] + node_iv[idx], 1]
         else:
             v_end = INF
-        if best[node_key[idx]] != idx:
-            continue
         expanded += 1
         if v == goal and layer == n_lm and v_end == INF and g >= goal_after:
-            verts, times = _reconstruct_kernel(idx, node_v, node_g, node_parent, node_dep)
-            return True, verts, times, node_g[idx], expanded, n_nodes, node_key
+            counts[0] = n_nodes
+            counts[1] = n_heap
+            counts[2] = expanded
+            return _REACHED, idx
         for e in range(indptr[v], indptr[v + 1]):
             w = targets[e]
             c = lengths[e] * inv_speed
@@ -746,15 +877,6 @@ def _search(
                         key = (w * n_slots + slot) * n_layers + new_layer
                         if best[key] >= 0 and c_arr >= node_g[best[key]] - 1e-12:
                             continue
-                        if n_nodes == cap:
-                            cap *= 2
-                            node_v = _grow_i(node_v, cap)
-                            node_key = _grow_i(node_key, cap)
-                            node_iv = _grow_i(node_iv, cap)
-                            node_layer = _grow_i(node_layer, cap)
-                            node_parent = _grow_i(node_parent, cap)
-                            node_g = _grow_f(node_g, cap)
-                            node_dep = _grow_f(node_dep, cap)
                         node_v[n_nodes] = w
                         node_key[n_nodes] = key
                         node_iv[n_nodes] = k
@@ -765,22 +887,62 @@ def _search(
                         best[key] = n_nodes
                         fh, raw = _h(w, c_arr, new_layer, n_lm, h_goal, inv_speed, lm_u, coords,
                                      lm_t1, tail, goal_t0)  # fmt: skip
-                        heapq.heappush(heap, (_q(fh), _q(raw), -_q(c_arr), -n_nodes))
+                        # push onto OPEN: the new entry sifts up from the end
+                        nf = _q(fh)
+                        nr = _q(raw)
+                        ng = _q(c_arr)
+                        pos = n_heap
+                        while pos > 0:
+                            parent = (pos - 1) >> 1
+                            if not _pops_first(nf, nr, ng, n_nodes, heap_f[parent],
+                                               heap_raw[parent], heap_g[parent],
+                                               heap_idx[parent]):  # fmt: skip
+                                break
+                            heap_f[pos] = heap_f[parent]
+                            heap_raw[pos] = heap_raw[parent]
+                            heap_g[pos] = heap_g[parent]
+                            heap_idx[pos] = heap_idx[parent]
+                            pos = parent
+                        heap_f[pos] = nf
+                        heap_raw[pos] = nr
+                        heap_g[pos] = ng
+                        heap_idx[pos] = n_nodes
+                        n_heap += 1
                         n_nodes += 1
-    return False, np.zeros(0, np.int64), np.zeros(0), INF, expanded, n_nodes, node_key
+    counts[0] = n_nodes
+    counts[1] = n_heap
+    counts[2] = expanded
+    return _EXHAUSTED, -1
+
+
+@njit(cache=True)
+def _pops_first(f1, r1, g1, i1, f2, r2, g2, i2):
+    """Whether OPEN entry 1 comes before entry 2: smaller f, then smaller raw f, then
+    larger g, then the newer (larger) node index: the order of the tuples
+    (f, raw f, -g, -index) the search used to keep in a heapq. Keys are distinct (node
+    indices are), so any heap pops them in this one order."""
+    if f1 != f2:
+        return f1 < f2
+    if r1 != r2:
+        return r1 < r2
+    if g1 != g2:
+        return g1 > g2
+    return i1 > i2
 
 
 @njit(cache=True)
 def _grow_i(a, cap):
-    out = np.empty(cap, dtype=np.int64)
-    out[: a.shape[0]] = a
+    """The integer table ``a`` (rows, n) widened to (rows, cap), its columns kept."""
+    out = np.empty((a.shape[0], cap), dtype=np.int64)
+    out[:, : a.shape[1]] = a
     return out
 
 
 @njit(cache=True)
 def _grow_f(a, cap):
-    out = np.empty(cap)
-    out[: a.shape[0]] = a
+    """The float table ``a`` (rows, n) widened to (rows, cap), its columns kept."""
+    out = np.empty((a.shape[0], cap))
+    out[:, : a.shape[1]] = a
     return out
 
 
