@@ -10,9 +10,10 @@ no in-run baseline: the old kernel is not kept.
     python benchmarks/sipp_speed.py --seconds 0.5    # shorter timing per row
     python benchmarks/sipp_speed.py --data /path/to/shared/data
 
-The constrained calls are recorded by wrapping :func:`planners.ccbs.sipp` during optimal
-CCBS (the full configuration) on the first ``--calls`` low-level searches of empty-16-16
-n = 20 and warehouse n = 30 (k = 3), then replayed in the same order.
+The constrained calls are recorded by wrapping the low-level calls of
+:class:`planners.ccbs.CCBS` during optimal CCBS (the full configuration) on the first
+``--calls`` low-level searches of empty-16-16 n = 20 and warehouse n = 30 (k = 3), then
+replayed in the same order.
 """
 
 from __future__ import annotations
@@ -97,15 +98,25 @@ def recorded_calls(data: Path, name: str, n: int, k: int, max_calls: int) -> lis
     world = planners.load_map(data / name / "map.xml")
     tasks = planners.load_task(data / name / "task-1.xml", n)
     calls: list[tuple] = []
-    inner = ccbs_module.sipp
+    search = ccbs_module.CCBS
+    plan, plan_under = search._plan, search._plan_under
 
-    def recorder(graph, dist, start, goal, constraints, speed=1.0, workspace=None):
-        calls.append((graph, dist, start, goal, np.array(constraints), speed, workspace))
+    def record(ccbs, agent: int, arr: np.ndarray) -> None:
+        p = ccbs.p
+        calls.append((p.graphs[agent], p.dists[agent], p.starts[agent], p.goals[agent],
+                      np.array(arr), p.speeds[agent], p.workspaces[agent]))  # fmt: skip
         if len(calls) >= max_calls:
             raise _Enough
-        return inner(graph, dist, start, goal, constraints, speed, workspace)
 
-    ccbs_module.sipp = recorder
+    def recorder(ccbs, agent, constraints):
+        record(ccbs, agent, constraints)
+        return plan(ccbs, agent, constraints)
+
+    def recorder_under(ccbs, agent, base, extra):
+        record(ccbs, agent, np.concatenate((base, extra)))
+        return plan_under(ccbs, agent, base, extra)
+
+    search._plan, search._plan_under = recorder, recorder_under
     try:
         cfg = planners.CCBSConfig(True, True, 2, time_limit=600.0)
         planners.solve(world, [t.start for t in tasks], [t.goal for t in tasks],
@@ -113,7 +124,7 @@ def recorded_calls(data: Path, name: str, n: int, k: int, max_calls: int) -> lis
     except _Enough:
         pass
     finally:
-        ccbs_module.sipp = inner
+        search._plan, search._plan_under = plan, plan_under
     return calls
 
 

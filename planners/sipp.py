@@ -38,7 +38,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from planners.constraints import (
     _NO_CONSTRAINTS,  # noqa: F401  (the old name, still imported by callers)
-    N_FIELDS,  # noqa: F401
+    N_FIELDS,
     NO_CONSTRAINTS,  # noqa: F401
     Constraint,
     constraint_array,
@@ -163,29 +163,17 @@ class AgentSearch:
     def __call__(self, arr: np.ndarray) -> Path:
         """The earliest-arrival path under the constraint array ``arr`` (see :func:`sipp`),
         with ``pos`` filled in; cost inf when there is none."""
-        if not self._reachable:
-            return Path(NO_PATH.vertices, NO_PATH.times, INF, 0)
-        ws = self._ws
-        ip, tg, ln, inv_speed, h_goal, start, goal, v_slot, e_slot = self._args
-        status, r1, r2, found, verts, times, cost, expanded, best = _sipp_array(
-            arr, ip, tg, ln, inv_speed, h_goal, start, goal, v_slot, e_slot, ws.best,
-            self._graph.coords,
-        )  # fmt: skip
-        ws.best = best
-        if status > _NO_PATH:
-            _raise_bad_input(status, arr, r1, r2, goal)
-        if not found:
-            return Path(NO_PATH.vertices, NO_PATH.times, INF, int(expanded))
-        return Path(verts, times, float(cost), int(expanded), self._graph.coords[verts])
+        return self.under(arr, _NO_ROWS)[1]
 
     def under(self, base: np.ndarray, extra: np.ndarray) -> tuple[np.ndarray, Path]:
         """The path under the constraint rows of ``base`` followed by those of ``extra``,
-        with that joined array (what CCBS keeps for the child), in one compiled call."""
+        with those rows as one array (what CCBS keeps for a child), in one compiled call."""
         if not self._reachable:
-            return np.concatenate((base, extra)), Path(NO_PATH.vertices, NO_PATH.times, INF, 0)
+            arr = np.concatenate((base, extra)) if len(extra) else base
+            return arr, Path(NO_PATH.vertices, NO_PATH.times, INF, 0)
         ws = self._ws
         ip, tg, ln, inv_speed, h_goal, start, goal, v_slot, e_slot = self._args
-        arr, status, r1, r2, found, verts, times, pos, cost, expanded, best = _sipp_joined(
+        arr, status, r1, r2, found, verts, times, pos, cost, expanded, best = _sipp_array(
             base, extra, ip, tg, ln, inv_speed, h_goal, start, goal, v_slot, e_slot, ws.best,
             self._graph.coords,
         )  # fmt: skip
@@ -197,21 +185,8 @@ class AgentSearch:
         return arr, Path(verts, times, float(cost), int(expanded), pos)
 
 
-@njit(cache=True)
-def _sipp_joined(base, extra, ip, tg, ln, inv_speed, h_goal, start, goal, v_slot, e_slot, best,
-                 coords):  # fmt: skip
-    """:func:`_sipp_array` on the rows of ``base`` then ``extra``; returns the joined array
-    first and the path's positions after its times."""
-    arr = np.empty((base.shape[0] + extra.shape[0], base.shape[1]))
-    arr[: base.shape[0]] = base
-    arr[base.shape[0] :] = extra
-    status, r1, r2, found, verts, times, cost, expanded, best = _sipp_array(
-        arr, ip, tg, ln, inv_speed, h_goal, start, goal, v_slot, e_slot, best, coords
-    )
-    pos = np.empty((verts.shape[0], 3))
-    for i in range(verts.shape[0]):
-        pos[i] = coords[verts[i]]
-    return arr, status, r1, r2, found, verts, times, pos, cost, expanded, best
+#: no constraint rows (the second argument of a search without extra rows)
+_NO_ROWS = np.zeros((0, N_FIELDS))
 
 
 def _raise_bad_input(status: int, arr: np.ndarray, r1: int, r2: int, goal: int) -> None:
@@ -430,14 +405,23 @@ def _vertex_pieces(ids, ptr, iv, most, sk, sa, sb, slot):
 
 
 @njit(cache=True)
-def _sipp_array(C, indptr, targets, lengths, inv_speed, h_goal, start, goal,
+def _sipp_array(base, extra, indptr, targets, lengths, inv_speed, h_goal, start, goal,
                 v_slot, e_slot, best, coords):  # fmt: skip
-    """Sort the constraint rows into the kernel's tables (vertex safe intervals, move
-    intervals, landmarks), search, and reset the workspace. Returns (status, row, row,
-    found, vertices, times, cost, expanded, best); status names a bad input's rows."""
+    """Sort the constraint rows of ``base`` then ``extra`` into the kernel's tables (vertex
+    safe intervals, move intervals, landmarks), search, and reset the workspace. Returns
+    (the rows as one array, status, row, row, found, vertices, times, positions, cost,
+    expanded, best); status names a bad input's rows."""
+    nb = base.shape[0]
+    if extra.shape[0] == 0:
+        C = base
+    else:
+        C = np.empty((nb + extra.shape[0], N_FIELDS))
+        C[:nb] = base
+        C[nb:] = extra
     m = C.shape[0]
     no = np.zeros(0, np.int64)
     nof = np.zeros(0)
+    nop = np.zeros((0, 3))
     if m == 0:  # no constraints: no tables to build, one safe interval everywhere
         need = (indptr.shape[0] - 1) * 2
         if best.shape[0] < need:
@@ -447,7 +431,7 @@ def _sipp_array(C, indptr, targets, lengths, inv_speed, h_goal, start, goal,
             v_slot, no, np.empty((0, 3)), np.int64(1), e_slot, no, np.empty((0, 2)),
             no, no, nof, nof, nof, np.zeros(1), best, 0.0, coords, 0.0,
         )  # fmt: skip
-        return _OK, -1, -1, found, verts, times, cost, expanded, best
+        return C, _OK, -1, -1, found, verts, times, coords[verts], cost, expanded, best
     # the rows by kind, as rows of one integer and one float table (two allocations)
     ints = np.empty((4, m), dtype=np.int64)
     floats = np.empty((6, m))
@@ -464,7 +448,7 @@ def _sipp_array(C, indptr, targets, lengths, inv_speed, h_goal, start, goal,
         positive = C[r, 5] != 0.0
         if C[r, 7] != 0.0:
             if u != v or positive:
-                return _BAD_STAY, r, -1, False, no, nof, INF, 0, best
+                return C, _BAD_STAY, r, -1, False, no, nof, nop, INF, 0, best
             if C[r, 4] == INF:
                 # never leaving: only at the goal, where it is a bound on the final arrival
                 if u == goal:
@@ -476,7 +460,7 @@ def _sipp_array(C, indptr, targets, lengths, inv_speed, h_goal, start, goal,
                 ns += 1
         elif positive and u == v:
             if u != goal:
-                return _BAD_FINAL, r, -1, False, no, nof, INF, 0, best
+                return C, _BAD_FINAL, r, -1, False, no, nof, nop, INF, 0, best
             goal_after = max(goal_after, C[r, 3])
         elif positive:
             lm_rows[nl] = r
@@ -530,13 +514,13 @@ def _sipp_array(C, indptr, targets, lengths, inv_speed, h_goal, start, goal,
                     lm_row[k] = r
                     placed = True
                     break
-                return _OVERLAP, lm_row[k], r, False, no, nof, INF, 0, best
+                return C, _OVERLAP, lm_row[k], r, False, no, nof, nop, INF, 0, best
             if not placed:
                 e = int(C[r, 6])
                 if e < 0:
                     e = find_edge(indptr, targets, u, v)
                 if e < 0:
-                    return _NO_PATH, -1, -1, False, no, nof, INF, 0, best
+                    return C, _NO_PATH, -1, -1, False, no, nof, nop, INF, 0, best
                 lm_u[n_lm] = u
                 lm_v[n_lm] = v
                 lm_t1[n_lm] = t1
@@ -625,7 +609,7 @@ def _sipp_array(C, indptr, targets, lengths, inv_speed, h_goal, start, goal,
         v_slot[v_ids[q]] = -1
     for q in range(e_ids.shape[0]):
         e_slot[e_ids[q]] = -1
-    return status, -1, -1, found, verts, times, cost, expanded, best
+    return C, status, -1, -1, found, verts, times, coords[verts], cost, expanded, best
 
 
 @njit(cache=True)
