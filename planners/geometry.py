@@ -345,6 +345,18 @@ def first_conflict(pa, ta, pb, tb, R, H):
 
 
 @njit(cache=True)
+def _segments_apart(a0, a1, b0, b1, gap):
+    """Whether the horizontal boxes of segments a0-a1 and b0-b1 are ``gap`` or more apart
+    in x or in y (then no two of their points are closer than ``gap``)."""
+    for d in range(2):
+        if min(b0[d], b1[d]) - max(a0[d], a1[d]) >= gap:
+            return True
+        if min(a0[d], a1[d]) - max(b0[d], b1[d]) >= gap:
+            return True
+    return False
+
+
+@njit(cache=True)
 def _closest_xy2(pa, i, i1, sa, ea, pb, j, j1, sb, eb, lo, hi):
     """Smallest squared horizontal distance during [lo, hi] between action i of path a
     (from node i to node i1, over [sa, ea]) and action j of path b; both move straight at
@@ -379,6 +391,9 @@ def first_conflict_after(pa, ta, pb, tb, R, H, skip_a, skip_b):
     ka = pa.shape[0]
     kb = pb.shape[0]
     near = (R + 1e-9) * (R + 1e-9)
+    # two segments whose boxes are this far apart in x or y never come within R + 1e-9
+    # (with a margin far above the rounding of the exact test, which is then skipped)
+    gap = R + 2e-9
     i = 0
     j = 0
     while True:
@@ -394,7 +409,9 @@ def first_conflict_after(pa, ta, pb, tb, R, H, skip_a, skip_b):
         if hi - lo > EPS and ea > skip_a and eb > skip_b:
             i1 = i if ia_last else i + 1
             j1 = j if ib_last else j + 1
-            if _closest_xy2(pa, i, i1, sa, ea, pb, j, j1, sb, eb, lo, hi) < near:
+            if _segments_apart(pa[i], pa[i1], pb[j], pb[j1], gap):
+                pass
+            elif _closest_xy2(pa, i, i1, sa, ea, pb, j, j1, sb, eb, lo, hi) < near:
                 if actions_collide(pa[i], pa[i1], sa, ea - sa, pb[j], pb[j1], sb, eb - sb, R, H):
                     return i, j
         if ia_last and ib_last:
