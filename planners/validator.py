@@ -192,8 +192,9 @@ def _pair_pieces(
     ai, aj = seg.agent[i], seg.agent[j]
     thr_xy = rad[ai] + rad[aj] - tol
     thr_z = 0.5 * (hgt[ai] + hgt[aj]) - tol
-    # vertical window (open) in s = t - lo, intersected with [0, length]
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # vertical window (open) in s = t - lo, intersected with [0, length]; a vertical speed
+    # so small that the quotient overflows is a window of infinite extent, as it should be
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         z1 = (-thr_z - d0[:, 2]) / w[:, 2]
         z2 = (thr_z - d0[:, 2]) / w[:, 2]
     flat = w[:, 2] == 0.0
