@@ -20,11 +20,21 @@ heuristic is the exact travel time to the goal (a reverse Dijkstra, cached per t
 chained through the remaining landmarks. The goal must be reached in its last, unbounded
 safe interval, after which the agent stays there.
 
-OPEN is ordered by f, then larger g, then the newest node, as in the reference, with f
-and g on a 1e-8 s grid: on grids with diagonal moves many paths cost the same but their
-sums differ in the last bits, and breaking those ties on rounding noise made the number
-of high-level nodes swing by 5-30x either way from one instance to the next. The rounding
-can return a path at most 1e-8 s longer than the optimum.
+OPEN is ordered by f, then the raw f (see :func:`_h`), then the number of other agents'
+paths met (only with ``avoid``, see :class:`Avoid`), then larger g, then the newest node,
+with f and g on a 1e-8 s grid: on grids with diagonal moves many paths cost the same but
+their sums differ in the last bits, and breaking those ties on rounding noise made the
+number of high-level nodes swing by 5-30x either way from one instance to the next. The
+rounding can return a path at most 1e-8 s longer than the optimum.
+
+The conflict-avoidance tie-break (``avoid``) is what CBS implementations commonly do: of
+the optimal paths, prefer one colliding with fewer of the other agents' current paths,
+so that a re-plan does not trade one conflict for another at the same cost. Here "met"
+is a cheap proxy for a collision, counted per other path (at most once each): being at a
+vertex within ``window`` of another agent's stay there (for ever once parked at the
+goal), waiting at a vertex another agent visits, or swapping a vertex pair head-on. Among
+arrivals at a state at the same time the one meeting fewer paths is kept. Without
+``avoid`` the search is exactly the plain one.
 """
 
 from __future__ import annotations
@@ -110,6 +120,33 @@ class Workspace:
         #: best node per search state (vertex, safe interval, landmarks met); all -1
         #: between searches (the kernel clears what it touched)
         self.best = np.full(graph.n_vertices, -1, dtype=np.int64)
+        #: per vertex, the last of the other agents' visits to it (see :class:`Avoid`);
+        #: all -1 between searches
+        self.occ_head = np.full(graph.n_vertices, -1, dtype=np.int64)
+
+
+@dataclass(slots=True)
+class Avoid:
+    """Other agents' paths for SIPP's conflict-avoidance tie-break: among paths of equal
+    cost it returns one meeting these paths less often. Paths are packed as in CCBS's path
+    arena: path p is rows offs[p] .. offs[p] + lens[p] - 1 of ``verts`` (vertex ids of the
+    planning agent's graph) and ``times`` (s); the paths to avoid are ``pids`` but for
+    ``pids[skip]`` (skip -1: all of them).
+    ``window`` (s) is how long before and after an arrival another agent at the same vertex
+    counts as met (about the time the two need to clear each other)."""
+
+    verts: np.ndarray
+    times: np.ndarray
+    offs: np.ndarray
+    lens: np.ndarray
+    pids: np.ndarray
+    skip: int
+    window: float
+
+    def args(self) -> tuple:
+        """The fields as the tuple :class:`AgentSearch` takes (its ``avoid`` argument)."""
+        return (self.verts, self.times, self.offs, self.lens, self.pids, int(self.skip),
+                float(self.window))  # fmt: skip
 
 
 def sipp(
@@ -120,6 +157,7 @@ def sipp(
     constraints,
     speed: float = 1.0,
     workspace: Workspace | None = None,
+    avoid: Avoid | None = None,
 ) -> Path:
     """Earliest-arrival path from ``start`` to ``goal`` under ``constraints``: Constraint
     records, or the same as a :func:`constraint_array` (what CCBS keeps, to skip the
@@ -128,9 +166,13 @@ def sipp(
     Positive constraints on different moves must have disjoint windows; of two on the same
     move with nested windows the inner one implies the outer (one move meets both), so the
     outer is dropped. Overlapping windows otherwise raise ValueError, since either order
-    (or one shared move) could meet them; CCBS only adds positives that keep to this."""
+    (or one shared move) could meet them; CCBS only adds positives that keep to this.
+
+    With ``avoid`` the search breaks ties between equally good nodes toward fewer meetings
+    with those paths (:class:`Avoid`); the cost stays the optimum."""
     arr = constraints if isinstance(constraints, np.ndarray) else constraint_array(constraints)
-    return AgentSearch(graph, dist, start, goal, speed, workspace)(arr)
+    av = None if avoid is None else avoid.args()
+    return AgentSearch(graph, dist, start, goal, speed, workspace)(arr, av)
 
 
 class AgentSearch:
@@ -160,22 +202,28 @@ class AgentSearch:
         self._args = (graph.indptr, graph.targets, graph.lengths, 1.0 / speed, h_goal,
                       self._start, self._goal, ws.v_slot, ws.e_slot)  # fmt: skip
 
-    def __call__(self, arr: np.ndarray) -> Path:
+    def __call__(self, arr: np.ndarray, avoid: tuple | None = None) -> Path:
         """The earliest-arrival path under the constraint array ``arr`` (see :func:`sipp`),
-        with ``pos`` filled in; cost inf when there is none."""
-        return self.under(arr, _NO_ROWS)[1]
+        with ``pos`` filled in; cost inf when there is none. ``avoid``: None, or the other
+        paths for the tie-break as :meth:`Avoid.args` gives them."""
+        return self.under(arr, _NO_ROWS, avoid)[1]
 
-    def under(self, base: np.ndarray, extra: np.ndarray) -> tuple[np.ndarray, Path]:
+    def under(
+        self, base: np.ndarray, extra: np.ndarray, avoid: tuple | None = None
+    ) -> tuple[np.ndarray, Path]:
         """The path under the constraint rows of ``base`` followed by those of ``extra``,
-        with those rows as one array (what CCBS keeps for a child), in one compiled call."""
+        with those rows as one array (what CCBS keeps for a child), in one compiled call;
+        ``avoid`` as in :meth:`__call__` (a plain tuple: this runs per CCBS re-plan)."""
         if not self._reachable:
             arr = np.concatenate((base, extra)) if len(extra) else base
             return arr, Path(NO_PATH.vertices, NO_PATH.times, INF, 0)
         ws = self._ws
         ip, tg, ln, inv_speed, h_goal, start, goal, v_slot, e_slot = self._args
+        if avoid is None:
+            avoid = _NO_AVOID
         arr, status, r1, r2, found, verts, times, pos, cost, expanded, best = _sipp_array(
             base, extra, ip, tg, ln, inv_speed, h_goal, start, goal, v_slot, e_slot, ws.best,
-            self._graph.coords,
+            self._graph.coords, ws.occ_head, *avoid,
         )  # fmt: skip
         ws.best = best
         if status > _NO_PATH:
@@ -187,6 +235,9 @@ class AgentSearch:
 
 #: no constraint rows (the second argument of a search without extra rows)
 _NO_ROWS = np.zeros((0, N_FIELDS))
+_NO_I = np.zeros(0, dtype=np.int64)
+#: no paths to avoid (the ``avoid`` arguments of a plain search)
+_NO_AVOID = (_NO_I, np.zeros(0), _NO_I, _NO_I, _NO_I, -1, 0.0)
 
 
 def _raise_bad_input(status: int, arr: np.ndarray, r1: int, r2: int, goal: int) -> None:
@@ -206,6 +257,80 @@ def _raise_bad_input(status: int, arr: np.ndarray, r1: int, r2: int, goal: int) 
 
 
 _OK, _NO_PATH, _BAD_FINAL, _OVERLAP, _BAD_STAY = 0, 1, 2, 3, 4
+
+
+@njit(cache=True)
+def _occupancy(verts, times, offs, lens, pids, skip, head):
+    """The visits of the paths ``pids`` but pids[skip] (packed as in :class:`Avoid`): per
+    maximal stay at a vertex its vertex, arrival, departure (s; inf at the path's end), next
+    vertex (-1 at the end), a link to the vertex's previous visit (-1: none) and a bit for
+    its path (bit q % 62 for pids[q]); ``head[v]`` becomes v's last visit.
+    Returns (vertex, arrival, departure, next, link, bit) arrays."""
+    total = 0
+    for q in range(pids.shape[0]):
+        if q != skip:
+            total += lens[pids[q]]
+    rv = np.empty(total, dtype=np.int64)
+    lo = np.empty(total)
+    hi = np.empty(total)
+    nxt = np.empty(total, dtype=np.int64)
+    link = np.empty(total, dtype=np.int64)
+    bit = np.empty(total, dtype=np.int64)
+    m = 0
+    for q in range(pids.shape[0]):
+        if q == skip:
+            continue
+        s = offs[pids[q]]
+        n = lens[pids[q]]
+        i = 0
+        while i < n:
+            x = verts[s + i]
+            j = i
+            while j + 1 < n and verts[s + j + 1] == x:
+                j += 1
+            rv[m] = x
+            lo[m] = times[s + i]
+            hi[m] = INF if j == n - 1 else times[s + j]
+            nxt[m] = -1 if j == n - 1 else verts[s + j + 1]
+            link[m] = head[x]
+            bit[m] = np.int64(1) << (q % 62)
+            head[x] = m
+            m += 1
+            i = j + 1
+    return rv[:m], lo[:m], hi[:m], nxt[:m], link[:m], bit[:m]
+
+
+@njit(cache=True)
+def _meetings(head, link, lo, hi, nxt, bit, v, w, g, dep, arr, c, window, parked):
+    """The bits (:func:`_occupancy`) of the paths that a move meets which waits at v from g
+    (s), leaves at dep and reaches w at arr, taking c: visits of v during the wait, visits of
+    w within ``window`` of the arrival (from then on for ever when the agent is ``parked``
+    there), and visits of w that leave for v while this move runs (a head-on swap)."""
+    mask = np.int64(0)
+    if dep > g + window:
+        r = head[v]
+        while r >= 0:
+            if lo[r] <= dep and hi[r] >= g + window:
+                mask |= bit[r]
+            r = link[r]
+    a = arr - window
+    b = INF if parked else arr + window
+    r = head[w]
+    while r >= 0:
+        if (lo[r] <= b and hi[r] >= a) or (nxt[r] == v and hi[r] < arr and hi[r] + c > dep):
+            mask |= bit[r]
+        r = link[r]
+    return mask
+
+
+@njit(cache=True)
+def _popcount(x):
+    """The number of set bits of x (>= 0)."""
+    n = 0
+    while x != 0:
+        x &= x - 1
+        n += 1
+    return n
 
 
 @njit(cache=True)
@@ -406,9 +531,11 @@ def _vertex_pieces(ids, ptr, iv, most, sk, sa, sb, slot):
 
 @njit(cache=True)
 def _sipp_array(base, extra, indptr, targets, lengths, inv_speed, h_goal, start, goal,
-                v_slot, e_slot, best, coords):  # fmt: skip
+                v_slot, e_slot, best, coords, occ_head, av_verts, av_times, av_offs, av_lens,
+                av_pids, av_skip, window):  # fmt: skip
     """Sort the constraint rows of ``base`` then ``extra`` into the kernel's tables (vertex
-    safe intervals, move intervals, landmarks), search, and reset the workspace. Returns
+    safe intervals, move intervals, landmarks), search, and reset the workspace. The av_*
+    arguments and ``window`` are the paths to avoid (:class:`Avoid`; none: plain). Returns
     (the rows as one array, status, row, row, found, vertices, times, positions, cost,
     expanded, best); status names a bad input's rows."""
     nb = base.shape[0]
@@ -422,7 +549,9 @@ def _sipp_array(base, extra, indptr, targets, lengths, inv_speed, h_goal, start,
     no = np.zeros(0, np.int64)
     nof = np.zeros(0)
     nop = np.zeros((0, 3))
-    if m == 0:  # no constraints: no tables to build, one safe interval everywhere
+    if m == 0 and av_pids.shape[0] == 0:
+        # no constraints and no paths to avoid: no tables to build, one safe interval
+        # everywhere
         need = (indptr.shape[0] - 1) * 2
         if best.shape[0] < need:
             best = np.full(need, -1, dtype=np.int64)
@@ -430,6 +559,7 @@ def _sipp_array(base, extra, indptr, targets, lengths, inv_speed, h_goal, start,
             indptr, targets, lengths, inv_speed, h_goal, start, goal,
             v_slot, no, np.empty((0, 3)), np.int64(1), e_slot, no, np.empty((0, 2)),
             no, no, nof, nof, nof, np.zeros(1), best, 0.0, coords, 0.0,
+            occ_head, nof, nof, no, no, no, 0.0,
         )  # fmt: skip
         return C, _OK, -1, -1, found, verts, times, coords[verts], cost, expanded, best
     # the rows by kind, as rows of one integer and one float table (two allocations)
@@ -595,6 +725,9 @@ def _sipp_array(base, extra, indptr, targets, lengths, inv_speed, h_goal, start,
     times = nof
     cost = INF
     expanded = 0
+    # the other agents' visits, for the tie-break toward meeting fewer of them
+    o_v, o_lo, o_hi, o_nxt, o_link, o_bit = _occupancy(av_verts, av_times, av_offs, av_lens,
+                                                       av_pids, av_skip, occ_head)  # fmt: skip
     if status == _OK:
         need = (indptr.shape[0] - 1) * (max_iv + 1) * (n_lm + 1)
         if best.shape[0] < need:
@@ -603,8 +736,10 @@ def _sipp_array(base, extra, indptr, targets, lengths, inv_speed, h_goal, start,
             indptr, targets, lengths, inv_speed, h_goal, start, goal,
             v_slot, v_ptr, v_iv, max_iv, e_slot, e_ptr, e_iv,
             lm_u, lm_v, lm_t1, lm_t2, lm_len, tail, best, max(goal_t0, goal_after), coords,
-            goal_after,
+            goal_after, occ_head, o_lo, o_hi, o_nxt, o_link, o_bit, window,
         )  # fmt: skip
+    for q in range(o_v.shape[0]):
+        occ_head[o_v[q]] = -1
     for q in range(v_ids.shape[0]):
         v_slot[v_ids[q]] = -1
     for q in range(e_ids.shape[0]):
@@ -639,8 +774,9 @@ def _h(v, g, layer, n_lm, h_goal, inv_speed, lm_u, coords, lm_t1, tail, goal_t0)
 #: _search_loop's outcomes: OPEN ran empty, the goal was popped, the node arrays are full
 _EXHAUSTED, _REACHED, _GROW = 0, 1, 2
 #: rows of the search's integer table: per node its state key, vertex, safe interval
-#: piece, landmarks met and parent; and OPEN's node indices
-_KEY, _V, _IV, _LAYER, _PARENT, _HEAP_IDX = 0, 1, 2, 3, 4, 5
+#: piece, landmarks met, parent and the other paths met on the way (bits as in
+#: :func:`_occupancy`); and OPEN's node indices and numbers of paths met
+_KEY, _V, _IV, _LAYER, _PARENT, _MASK, _HEAP_IDX, _HEAP_MEET = 0, 1, 2, 3, 4, 5, 6, 7
 #: rows of the search's float table: per node its arrival (g) and departure from the
 #: parent; and OPEN's keys (f, raw f, g on the 1e-8 s grid)
 _G, _DEP, _HEAP_F, _HEAP_RAW, _HEAP_G = 0, 1, 2, 3, 4
@@ -651,10 +787,13 @@ def _sipp_kernel(
     indptr, targets, lengths, inv_speed, h_goal, start, goal,
     v_slot, v_ptr, v_iv, max_iv, e_slot, e_ptr, e_iv,
     lm_u, lm_v, lm_t1, lm_t2, lm_len, tail, best, goal_t0, coords, goal_after,
+    occ_head, o_lo, o_hi, o_nxt, o_link, o_bit, window,
 ):  # fmt: skip
     """A* over (vertex, safe interval, landmarks met); ``best`` maps a state to its node
-    (all -1 on entry; cleared again before returning). Sets up the node and OPEN tables
-    and runs :func:`_search_loop`, growing the tables whenever it stops for room."""
+    (all -1 on entry; cleared again before returning); the o_* visits (:func:`_occupancy`,
+    none: a plain search) break ties toward meeting fewer other paths. Sets up the node and
+    OPEN tables and runs :func:`_search_loop`, growing the tables whenever it stops for
+    room."""
     n_lm = lm_u.shape[0]
     n_layers = n_lm + 1
     n_slots = max_iv + 1  # slot max_iv: at the goal's last interval but arrived too early
@@ -664,13 +803,14 @@ def _sipp_kernel(
         if v_ptr[s_slot + 1] == v_ptr[s_slot] or v_iv[v_ptr[s_slot], 0] > 0.0:
             return False, np.zeros(0, np.int64), np.zeros(0), INF, 0
     cap = 1024
-    ints = np.empty((6, cap), dtype=np.int64)  # rows _KEY ... _HEAP_IDX
+    ints = np.empty((8, cap), dtype=np.int64)  # rows _KEY ... _HEAP_MEET
     floats = np.empty((5, cap))  # rows _G ... _HEAP_G
     ints[_V, 0] = start
     ints[_IV, 0] = 0
     ints[_LAYER, 0] = 0
     floats[_G, 0] = 0.0
     ints[_PARENT, 0] = -1
+    ints[_MASK, 0] = 0
     floats[_DEP, 0] = 0.0
     slot0 = 0
     end0 = INF if s_slot < 0 else v_iv[v_ptr[s_slot], 1]
@@ -685,6 +825,7 @@ def _sipp_kernel(
     floats[_HEAP_RAW, 0] = _q(raw0)
     floats[_HEAP_G, 0] = 0.0
     ints[_HEAP_IDX, 0] = 0
+    ints[_HEAP_MEET, 0] = 0
     counts = np.zeros(4, dtype=np.int64)  # nodes, OPEN entries, expansions, room needed
     counts[0] = 1
     counts[1] = 1
@@ -693,7 +834,7 @@ def _sipp_kernel(
             indptr, targets, lengths, inv_speed, h_goal, goal,
             v_slot, v_ptr, v_iv, max_iv, e_slot, e_ptr, e_iv,
             lm_u, lm_v, lm_t1, lm_t2, tail, best, goal_t0, coords, goal_after,
-            ints, floats, counts,
+            occ_head, o_lo, o_hi, o_nxt, o_link, o_bit, window, ints, floats, counts,
         )  # fmt: skip
         if outcome != _GROW:
             break
@@ -719,9 +860,9 @@ def _search_loop(
     indptr, targets, lengths, inv_speed, h_goal, goal,
     v_slot, v_ptr, v_iv, max_iv, e_slot, e_ptr, e_iv,
     lm_u, lm_v, lm_t1, lm_t2, tail, best, goal_t0, coords, goal_after,
-    ints, floats, counts,
+    occ_head, o_lo, o_hi, o_nxt, o_link, o_bit, window, ints, floats, counts,
 ):  # fmt: skip
-    """The A* loop over fixed-size node and OPEN tables (``ints``: rows _KEY ... _HEAP_IDX,
+    """The A* loop over fixed-size node and OPEN tables (``ints``: rows _KEY ... _HEAP_MEET,
     ``floats``: rows _G ... _HEAP_G, viewed once on entry; no array is replaced inside the
     loop, which keeps numba's reference counting out of it). ``counts`` holds (nodes, OPEN
     entries, expansions, room needed) and is updated in place. Returns (outcome,
@@ -730,9 +871,11 @@ def _search_loop(
     n_lm = lm_u.shape[0]
     n_layers = n_lm + 1
     n_slots = max_iv + 1
+    avoiding = o_lo.shape[0] > 0
     cap = ints.shape[1]
     node_key, node_v, node_iv = ints[_KEY], ints[_V], ints[_IV]
     node_layer, node_parent, heap_idx = ints[_LAYER], ints[_PARENT], ints[_HEAP_IDX]
+    node_mask, heap_meet = ints[_MASK], ints[_HEAP_MEET]
     node_g, node_dep = floats[_G], floats[_DEP]
     heap_f, heap_raw, heap_g = floats[_HEAP_F], floats[_HEAP_RAW], floats[_HEAP_G]
     n_nodes = counts[0]
@@ -758,6 +901,7 @@ def _search_loop(
             lf = heap_f[n_heap]
             lr = heap_raw[n_heap]
             lg = heap_g[n_heap]
+            lm = heap_meet[n_heap]
             li = heap_idx[n_heap]
             pos = 0
             while True:
@@ -765,20 +909,25 @@ def _search_loop(
                 if child >= n_heap:
                     break
                 other = child + 1
-                if other < n_heap and _pops_first(heap_f[other], heap_raw[other], heap_g[other],
-                                                  heap_idx[other], heap_f[child], heap_raw[child],
-                                                  heap_g[child], heap_idx[child]):  # fmt: skip
+                if other < n_heap and _pops_first(
+                    heap_f[other], heap_raw[other], heap_meet[other], heap_g[other],
+                    heap_idx[other], heap_f[child], heap_raw[child], heap_meet[child],
+                    heap_g[child], heap_idx[child],
+                ):  # fmt: skip
                     child = other
-                if not _pops_first(heap_f[child], heap_raw[child], heap_g[child],
-                                   heap_idx[child], lf, lr, lg, li):  # fmt: skip
+                if not _pops_first(heap_f[child], heap_raw[child], heap_meet[child],
+                                   heap_g[child], heap_idx[child], lf, lr, lm, lg,
+                                   li):  # fmt: skip
                     break
                 heap_f[pos] = heap_f[child]
                 heap_raw[pos] = heap_raw[child]
+                heap_meet[pos] = heap_meet[child]
                 heap_g[pos] = heap_g[child]
                 heap_idx[pos] = heap_idx[child]
                 pos = child
             heap_f[pos] = lf
             heap_raw[pos] = lr
+            heap_meet[pos] = lm
             heap_g[pos] = lg
             heap_idx[pos] = li
         if stale:
@@ -859,8 +1008,19 @@ def _search_loop(
                                 break
                             c_arr, slot = c_dep + c, k
                         key = (w * n_slots + slot) * n_layers + new_layer
+                        mask = node_mask[idx]
+                        if avoiding:
+                            parked = (w == goal and b_w == INF and new_layer == n_lm
+                                      and c_arr >= goal_after)  # fmt: skip
+                            mask |= _meetings(occ_head, o_link, o_lo, o_hi, o_nxt, o_bit, v, w,
+                                              g, c_dep, c_arr, c, window, parked)  # fmt: skip
                         if best[key] >= 0 and c_arr >= node_g[best[key]] - 1e-12:
-                            continue
+                            # an arrival as early as the state's best replaces it only when
+                            # it meets fewer other paths
+                            if c_arr > node_g[best[key]] + 1e-12 or not avoiding:
+                                continue
+                            if _popcount(mask) >= _popcount(node_mask[best[key]]):
+                                continue
                         node_v[n_nodes] = w
                         node_key[n_nodes] = key
                         node_iv[n_nodes] = k
@@ -868,6 +1028,7 @@ def _search_loop(
                         node_g[n_nodes] = c_arr
                         node_parent[n_nodes] = idx
                         node_dep[n_nodes] = c_dep
+                        node_mask[n_nodes] = mask
                         best[key] = n_nodes
                         fh, raw = _h(w, c_arr, new_layer, n_lm, h_goal, inv_speed, lm_u, coords,
                                      lm_t1, tail, goal_t0)  # fmt: skip
@@ -875,20 +1036,23 @@ def _search_loop(
                         nf = _q(fh)
                         nr = _q(raw)
                         ng = _q(c_arr)
+                        nm = _popcount(mask) if avoiding else 0
                         pos = n_heap
                         while pos > 0:
                             parent = (pos - 1) >> 1
-                            if not _pops_first(nf, nr, ng, n_nodes, heap_f[parent],
-                                               heap_raw[parent], heap_g[parent],
-                                               heap_idx[parent]):  # fmt: skip
+                            if not _pops_first(nf, nr, nm, ng, n_nodes, heap_f[parent],
+                                               heap_raw[parent], heap_meet[parent],
+                                               heap_g[parent], heap_idx[parent]):  # fmt: skip
                                 break
                             heap_f[pos] = heap_f[parent]
                             heap_raw[pos] = heap_raw[parent]
+                            heap_meet[pos] = heap_meet[parent]
                             heap_g[pos] = heap_g[parent]
                             heap_idx[pos] = heap_idx[parent]
                             pos = parent
                         heap_f[pos] = nf
                         heap_raw[pos] = nr
+                        heap_meet[pos] = nm
                         heap_g[pos] = ng
                         heap_idx[pos] = n_nodes
                         n_heap += 1
@@ -900,15 +1064,18 @@ def _search_loop(
 
 
 @njit(cache=True)
-def _pops_first(f1, r1, g1, i1, f2, r2, g2, i2):
+def _pops_first(f1, r1, m1, g1, i1, f2, r2, m2, g2, i2):
     """Whether OPEN entry 1 comes before entry 2: smaller f, then smaller raw f, then
-    larger g, then the newer (larger) node index: the order of the tuples
-    (f, raw f, -g, -index) the search used to keep in a heapq. Keys are distinct (node
-    indices are), so any heap pops them in this one order."""
+    fewer other paths met (m; 0 in a plain search), then larger g, then the newer (larger)
+    node index: the order of the tuples (f, raw f, met, -g, -index) the search used to
+    keep in a heapq. Keys are distinct (node indices are), so any heap pops them in this
+    one order."""
     if f1 != f2:
         return f1 < f2
     if r1 != r2:
         return r1 < r2
+    if m1 != m2:
+        return m1 < m2
     if g1 != g2:
         return g1 > g2
     return i1 > i2
