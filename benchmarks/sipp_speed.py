@@ -108,13 +108,14 @@ def recorded_calls(data: Path, name: str, n: int, k: int, max_calls: int) -> lis
         if len(calls) >= max_calls:
             raise _Enough
 
-    def recorder(ccbs, agent, constraints):
+    # the calls are replayed without the tie-break's paths to avoid (plain SIPP calls)
+    def recorder(ccbs, agent, constraints, *avoid):
         record(ccbs, agent, constraints)
-        return plan(ccbs, agent, constraints)
+        return plan(ccbs, agent, constraints, *avoid)
 
-    def recorder_under(ccbs, agent, base, extra):
+    def recorder_under(ccbs, agent, base, extra, *avoid):
         record(ccbs, agent, np.concatenate((base, extra)))
-        return plan_under(ccbs, agent, base, extra)
+        return plan_under(ccbs, agent, base, extra, *avoid)
 
     search._plan, search._plan_under = recorder, recorder_under
     try:

@@ -288,7 +288,9 @@ def test_time_limit_returns_with_statistics(ccbs_data):
     tasks = planners.load_task(ccbs_data / "empty-16-16" / "task-1.xml", 28)
     cfg = CCBSConfig(use_cardinal=False, use_disjoint_splitting=False, hlh_type=0,
                      time_limit=0.5)  # fmt: skip
-    res = solve(world, [t.start for t in tasks], [t.goal for t in tasks], connectedness=2,
+    # k = 3: at k = 2 plain CCBS with SIPP's conflict-avoidance tie-break solves these 28
+    # agents in well under the limit (the reference does not in 30 s)
+    res = solve(world, [t.start for t in tasks], [t.goal for t in tasks], connectedness=3,
                config=cfg)  # fmt: skip
     assert res.status == "time_limit" and not res.solved and res.plan is None
     assert res.stats.hl_expanded > 0 and 0.4 < res.stats.runtime_s < 2.0
