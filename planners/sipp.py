@@ -725,9 +725,13 @@ def _sipp_array(base, extra, indptr, targets, lengths, inv_speed, h_goal, start,
     times = nof
     cost = INF
     expanded = 0
-    # the other agents' visits, for the tie-break toward meeting fewer of them
-    o_v, o_lo, o_hi, o_nxt, o_link, o_bit = _occupancy(av_verts, av_times, av_offs, av_lens,
-                                                       av_pids, av_skip, occ_head)  # fmt: skip
+    # the other agents' visits, for the tie-break toward meeting fewer of them (none: no
+    # tables to allocate)
+    o_v, o_lo, o_hi, o_nxt, o_link, o_bit = no, nof, nof, no, no, no
+    if av_pids.shape[0] > 0:
+        o_v, o_lo, o_hi, o_nxt, o_link, o_bit = _occupancy(av_verts, av_times, av_offs,
+                                                           av_lens, av_pids, av_skip,
+                                                           occ_head)  # fmt: skip
     if status == _OK:
         need = (indptr.shape[0] - 1) * (max_iv + 1) * (n_lm + 1)
         if best.shape[0] < need:
