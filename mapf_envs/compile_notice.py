@@ -65,11 +65,16 @@ COMMAND_MODULES: dict[str, tuple[str, ...]] = {
 }
 
 #: Measured compile time of each module's kernels, numba's helpers they pull in included
-#: (CPU s of one process, numba 0.68, one arena-1 demo flight; main of 2026-12-16, machine
-#: shared, so within ~20 %): the compile profile of ``benchmarks/cold_start.py --kernels``.
+#: (CPU s of one process, numba 0.68; the compile profile of ``benchmarks/cold_start.py
+#: --kernels``, helpers shared out in proportion): the planner's from the cold plan at the
+#: end of the 2026-12-16 planner round (idle machine), the simulator's from one arena-1
+#: demo flight earlier that day (machine shared, so within ~20 %).
 COMPILE_SECONDS: dict[str, float] = {
-    "planners/geometry.py": 9.0,
-    "planners/sipp.py": 15.5,
+    "planners/graph.py": 0.1,
+    "planners/geometry.py": 6.1,
+    "planners/sipp.py": 14.3,
+    "planners/conflicts.py": 2.6,
+    "planners/constraints.py": 2.0,
     "planners/ccbs.py": 1.2,
     "mapf_envs/sim/firmware.py": 10.6,
     "mapf_envs/sim/hl_planner.py": 2.9,
