@@ -296,10 +296,11 @@ class _PathArena:
 def _child_table(table, agent, old, pos, verts, times, offs, lens, boxes, row, pid, p, v, t,
                  pids, R, H, fresh_kind, hlh, n_agents):  # fmt: skip
     """A child's path ``pid`` for ``agent`` (positions p, vertices v, times t) copied into
-    the arena at ``row``, and the child's conflict table from its parent's (see
-    child_conflicts): (table, kept rows, greedy bound of the kept rows when ``hlh`` is 2,
-    else 0)."""
-    _arena_put(pos, verts, times, offs, lens, boxes, row, pid, p, v, t)
+    the arena at ``row`` (row < 0: it is there already), and the child's conflict table
+    from its parent's (see child_conflicts): (table, kept rows, greedy bound of the kept
+    rows when ``hlh`` is 2, else 0)."""
+    if row >= 0:
+        _arena_put(pos, verts, times, offs, lens, boxes, row, pid, p, v, t)
     out, n_kept = child_conflicts(table, agent, old, pid, pids, pos, times, offs, lens, boxes,
                                   R, H, fresh_kind)  # fmt: skip
     h = 0.0
@@ -340,8 +341,6 @@ class CCBS:
         self.lower_bound = 0.0
         self._low_level = [problem.low_level(a) for a in range(problem.n)]
         self._hlh = int(config.hlh_type)
-        #: children re-plan optimally (a subclass that overrides _replan chooses otherwise)
-        self._optimal_replan = type(self)._replan is CCBS._replan
         #: the kind new conflicts get (cardinal mode classifies them when their node is popped)
         self._fresh = _UNCLASSIFIED if config.use_cardinal else _NON_CARDINAL
         #: per agent, how long (s) another agent at the same vertex counts as met before
@@ -358,38 +357,29 @@ class CCBS:
         """The agent's optimal path under ``constraints``; of the optimal paths SIPP prefers
         those meeting the paths ``others`` (ids in the path arena, but for others[skip])
         less often."""
-        if time.perf_counter() > self.deadline:
-            raise TimeLimitReached
-        if others is None:
-            path = self._low_level[agent](constraints)
-        else:
-            a = self.arena
-            path = self._low_level[agent](
-                constraints, (a.verts, a.times, a.offs, a.lens, others, skip, self.window[agent])
-            )
-        stats = self.stats
-        stats.ll_searches += 1
-        stats.ll_expanded += path.expanded
-        return path
+        return self._plan_under(agent, constraints, NO_CONSTRAINTS, others, skip)[1]
 
-    def _plan_under(self, agent: int, base: np.ndarray, extra: np.ndarray, others: np.ndarray):
-        """(base + extra as one constraint array, the agent's optimal path under it, of the
-        optimal ones meeting the arena's paths ``others`` but the agent's own least)."""
+    def _plan_under(self, agent: int, base: np.ndarray, extra: np.ndarray,
+                    others: np.ndarray | None = None, skip: int = -1):  # fmt: skip
+        """(base + extra as one constraint array, the agent's optimal path under it), with
+        the tie-break of :meth:`_plan`."""
         if time.perf_counter() > self.deadline:
             raise TimeLimitReached
-        a = self.arena
-        arr, path = self._low_level[agent].under(
-            base, extra, (a.verts, a.times, a.offs, a.lens, others, agent, self.window[agent])
-        )
+        avoid = None
+        if others is not None:
+            a = self.arena
+            avoid = (a.verts, a.times, a.offs, a.lens, others, skip, self.window[agent])
+        arr, path = self._low_level[agent].under(base, extra, avoid)
         stats = self.stats
         stats.ll_searches += 1
         stats.ll_expanded += path.expanded
         return arr, path
 
-    def _replan(self, node: _Node, agent: int, constraints: np.ndarray) -> Path:
-        """The agent's path in a child of ``node`` under its new constraints (optimal
-        here; bounded-suboptimal searches choose among near-optimal ones)."""
-        return self._plan(agent, constraints, node.pids, agent)
+    def _replan(self, node: _Node, agent: int, base: np.ndarray, extra: np.ndarray):
+        """(base + extra, the agent's path in a child of ``node`` under them): optimal
+        here, avoiding the node's other paths; bounded-suboptimal searches choose among
+        near-optimal ones."""
+        return self._plan_under(agent, base, extra, node.pids, agent)
 
     # ------------------------------------------------------------- conflicts
     def _root_table(self, pids: np.ndarray) -> np.ndarray:
@@ -425,7 +415,7 @@ class CCBS:
         costs = []
         for side, agent in ((0, a1), (1, a2)):
             base = node.arrs[agent]
-            arr, path = self._plan_under(agent, base, info.neg[side], node.pids)
+            arr, path = self._plan_under(agent, base, info.neg[side], node.pids, agent)
             info.cache[side, id(base)] = (base, arr, path)
             costs.append(path.cost - paths[agent].cost)
         d1, d2 = costs
@@ -590,11 +580,7 @@ class CCBS:
             if cached is not None and cached[0] is base:
                 _, arr, path = cached  # re-planned while classifying the conflict here
             else:
-                if self._optimal_replan:
-                    arr, path = self._plan_under(agent, base, neg[side], node.pids)
-                else:
-                    arr = np.concatenate((base, neg[side]))
-                    path = self._replan(node, agent, arr)
+                arr, path = self._replan(node, agent, base, neg[side])
             if math.isinf(path.cost):
                 continue
             arrs = list(node.arrs)
@@ -613,25 +599,17 @@ class CCBS:
             new_paths = list(paths)
             new_paths[agent] = path
             pids = node.pids.copy()
-            if path.pid >= 0:  # a path another node holds already
-                pids[agent] = path.pid
-                table, n_kept = child_conflicts(
-                    node.table, agent, node.pids[agent], path.pid, pids, arena.pos, arena.times,
-                    arena.offs, arena.lens, arena.boxes, extent_r[agent], extent_h[agent],
-                    fresh_kind,
-                )  # fmt: skip
-                h = self._heuristic(table[:n_kept]) if n_kept else 0.0
-            else:
-                pid, row0 = arena.slot(path)
-                pids[agent] = pid
-                table, n_kept, h = _child_table(
-                    node.table, agent, node.pids[agent], arena.pos, arena.verts, arena.times,
-                    arena.offs, arena.lens, arena.boxes, row0, pid, path.pos, path.vertices,
-                    path.times, pids,
-                    extent_r[agent], extent_h[agent], fresh_kind, self._hlh, self.p.n,
-                )  # fmt: skip
-                if self._hlh == 1 and n_kept:
-                    h = self._heuristic(table[:n_kept])
+            # a path another node holds is in the arena already (row -1: nothing to copy)
+            pid, row0 = (path.pid, -1) if path.pid >= 0 else arena.slot(path)
+            pids[agent] = pid
+            table, n_kept, h = _child_table(
+                node.table, agent, node.pids[agent], arena.pos, arena.verts, arena.times,
+                arena.offs, arena.lens, arena.boxes, row0, pid, path.pos, path.vertices,
+                path.times, pids, extent_r[agent], extent_h[agent], fresh_kind, self._hlh,
+                self.p.n,
+            )  # fmt: skip
+            if self._hlh == 1 and n_kept:
+                h = self._heuristic(table[:n_kept])
             child = _Node(
                 new_paths,
                 pids,

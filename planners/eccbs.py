@@ -81,11 +81,12 @@ class ECCBS(CCBS):
             return alt
         return best
 
-    def _replan(self, node: _Node, agent: int, constraints: np.ndarray) -> Path:
+    def _replan(self, node: _Node, agent: int, base: np.ndarray, extra: np.ndarray):
+        constraints = np.concatenate((base, extra))
         others = [(j, int(node.pids[j]), node.paths[j]) for j in range(self.p.n) if j != agent]
         old = node.paths[agent]
-        return self._focal(agent, constraints, others, node.cost - old.cost,
-                           node.lb - old.lower_bound)  # fmt: skip
+        return constraints, self._focal(agent, constraints, others, node.cost - old.cost,
+                                        node.lb - old.lower_bound)  # fmt: skip
 
     # ------------------------------------------------------------ high level
     def solve(self) -> CCBSResult:

@@ -49,7 +49,7 @@ from scipy.sparse.csgraph import dijkstra
 from planners.constraints import (
     _NO_CONSTRAINTS,  # noqa: F401  (the old name, still imported by callers)
     N_FIELDS,
-    NO_CONSTRAINTS,  # noqa: F401
+    NO_CONSTRAINTS,
     Constraint,
     constraint_array,
 )
@@ -206,7 +206,7 @@ class AgentSearch:
         """The earliest-arrival path under the constraint array ``arr`` (see :func:`sipp`),
         with ``pos`` filled in; cost inf when there is none. ``avoid``: None, or the other
         paths for the tie-break as :meth:`Avoid.args` gives them."""
-        return self.under(arr, _NO_ROWS, avoid)[1]
+        return self.under(arr, NO_CONSTRAINTS, avoid)[1]
 
     def under(
         self, base: np.ndarray, extra: np.ndarray, avoid: tuple | None = None
@@ -233,8 +233,6 @@ class AgentSearch:
         return arr, Path(verts, times, float(cost), int(expanded), pos)
 
 
-#: no constraint rows (the second argument of a search without extra rows)
-_NO_ROWS = np.zeros((0, N_FIELDS))
 _NO_I = np.zeros(0, dtype=np.int64)
 #: no paths to avoid (the ``avoid`` arguments of a plain search)
 _NO_AVOID = (_NO_I, np.zeros(0), _NO_I, _NO_I, _NO_I, -1, 0.0)
