@@ -604,7 +604,10 @@ def test_ctrl_c_during_a_parallel_sweep_is_one_line_and_keeps_the_rows(tmp_path)
     out = tmp_path / "b"
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
     p = subprocess.Popen(
-        [sys.executable, "-m", "mapf_cli", "bench", "--controllers", "bll", "--runs", "8",
+        # enough runs that many are left when the first reaches the CSV (after the first
+        # run's warm-up the rest go at ~2 per second: with 8 a fast machine could finish
+        # them all before the signal lands, and exit 0)
+        [sys.executable, "-m", "mapf_cli", "bench", "--controllers", "bll", "--runs", "60",
          "--jobs", "2", "--out", str(out), "--figures", "none"],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True,
@@ -621,4 +624,4 @@ def test_ctrl_c_during_a_parallel_sweep_is_one_line_and_keeps_the_rows(tmp_path)
     assert p.returncode == 130, err[-2000:]
     assert "Traceback" not in err and "interrupted" in err
     rows = bench.read_csv(csv_path)
-    assert len(rows) % 3 == 0 and 3 <= len(rows) < 24
+    assert len(rows) % 3 == 0 and 3 <= len(rows) < 180
