@@ -212,6 +212,10 @@ class CCBS:
         #: warehouse n = 35 k = 3 and 42376, 50850, 45566, 59257 on empty-16-16 n = 24
         #: k = 4 (the reference: 19569 and 38938); 2x was best over all rows
         self.window = (2.0 * problem.extent_r.max(axis=1) / np.asarray(problem.speeds)).tolist()
+        #: per agent, the collision distances (R, H) of the tie-break's mid-edge test (R 0:
+        #: off), the largest over the other agents
+        reach = problem.extent_r.max(axis=1) if config.mid_edge else np.zeros(problem.n)
+        self.reach = list(zip(reach.tolist(), problem.extent_h.max(axis=1).tolist()))
 
     # ------------------------------------------------------------- low level
     def _plan(self, agent: int, constraints: np.ndarray, others: np.ndarray | None = None,
@@ -230,7 +234,8 @@ class CCBS:
         avoid = None
         if others is not None:
             a = self.arena
-            avoid = (a.verts, a.times, a.offs, a.lens, others, skip, self.window[agent])
+            avoid = (a.verts, a.times, a.offs, a.lens, others, skip, self.window[agent],
+                     *self.reach[agent])  # fmt: skip
         arr, path = self._low_level[agent].under(base, extra, avoid)
         stats = self.stats
         stats.ll_searches += 1
@@ -440,7 +445,13 @@ class CCBS:
                 self.stats.cardinal_solved += 1
             elif kind == _SEMI_CARDINAL:
                 self.stats.semicardinal_solved += 1
-            for child in self._children(node, r):
+            children = self._children(node, r)
+            taken = self._bypass(node, children) if kind != _CARDINAL else None
+            if taken is not None:
+                self.stats.bypasses += 1
+                push(taken, False)
+                children = []
+            for child in children:
                 push(child)
             # the expanded node is freed here: its time is the teardown model's node rate
             t = time.perf_counter()
@@ -523,6 +534,24 @@ class CCBS:
             child.h = h
             children.append(child)
         return children
+
+    def _bypass(self, node: _Node, children: list[_Node]) -> _Node | None:
+        """The node with the path of the child that costs the same and leaves the fewest
+        conflicting pairs, when that is fewer than the node's (bypass; None: branch). It
+        keeps the node's constraints: the child's path meets them (it meets more), and the
+        child's table is valid under them (its inherited rows were classified under the
+        node's constraints, its new rows are not classified yet)."""
+        if not self.cfg.bypass:
+            return None
+        best = None
+        for child in children:
+            if child.cost <= node.cost + EPS and len(child.table) < len(node.table):
+                if best is None or len(child.table) < len(best.table):
+                    best = child
+        if best is None:
+            return None
+        return _Node(best.paths, best.pids, best.cost, node.arrs, best.table, best.h,
+                     node.n_cons, best.n_settled)  # fmt: skip
 
     def _to_plan(self, paths: list[Path]) -> Plan:
         return paths_to_plan(self.p, paths)

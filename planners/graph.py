@@ -158,6 +158,9 @@ class Graph:
     targets: np.ndarray
     lengths: np.ndarray
     source: Grid | Roadmap | None = field(default=None, compare=False)
+    #: a grid graph's distinct move offsets on its lattice (M, 3), as
+    #: :func:`planners.sipp.occupancy.near_table` reads them; None for a roadmap
+    moves: np.ndarray | None = field(default=None, compare=False)
 
     @property
     def n_vertices(self) -> int:
@@ -246,4 +249,5 @@ def build_graph(world: Grid | Roadmap, connectedness: int = 2, shape: Shape | No
     move_len = np.linalg.norm(moves, axis=1) * cs
     src, col = np.nonzero(ok)
     dst = np.ravel_multi_index(tuple((idx[src] + moves[col]).T), occ.shape)
-    return Graph(coords, *_csr(len(idx), src, dst, move_len[col]), world)
+    used = moves3[np.unique(col)]
+    return Graph(coords, *_csr(len(idx), src, dst, move_len[col]), world, used)

@@ -46,6 +46,13 @@ class CCBSConfig:
     use_disjoint_splitting: bool = True
     hlh_type: Heuristic = Heuristic.GREEDY_MATCHING
     branching: Branching = Branching.STAY
+    #: SIPP's conflict-avoidance tie-break also sees actions sharing no vertex (moves
+    #: crossing mid-edge, passing a waiting agent; :mod:`planners.sipp.occupancy`)
+    mid_edge: bool = True
+    #: bypass (Boyarski et al., IJCAI 2015): on a conflict that is not cardinal, a child
+    #: whose path costs the same and leaves fewer conflicting pairs gives the node that
+    #: path instead of branching (the node keeps its constraints, so nothing is pruned)
+    bypass: bool = True
     #: delta-BR's gamma in (0, 1): the share of the collision window given to the mover;
     #: 0.9 expands 1.7x fewer nodes than 0.5 on roadmap-sparse (n = 15) and the same
     #: on grids, with the same (optimal) costs
@@ -88,6 +95,8 @@ class SearchStats:
     ll_expanded: int = 0
     cardinal_solved: int = 0
     semicardinal_solved: int = 0
+    #: expansions that took a child's path into the node instead of branching (bypass)
+    bypasses: int = 0
     runtime_s: float = 0.0
     search_s: float = 0.0
     #: of ``runtime_s``, the time spent freeing the search tree before returning (s)

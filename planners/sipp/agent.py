@@ -17,7 +17,15 @@ from scipy.sparse.csgraph import dijkstra
 from planners.constraints import NO_CONSTRAINTS, T1, T2, Constraint, U, V, constraint_array
 from planners.graph import Graph
 from planners.path import Path
-from planners.sipp.occupancy import NO_AVOID, Avoid
+from planners.sipp.occupancy import (
+    NO_AVOID,
+    NO_NEAR,
+    Avoid,
+    block_count,
+    lattice_dims,
+    lattice_moves,
+    near_table,
+)
 from planners.sipp.search import search_under
 from planners.sipp.tables import BAD_FINAL, BAD_STAY, NO_SOLUTION, Moves
 
@@ -63,6 +71,26 @@ class Workspace:
         #: per vertex, the last of the other agents' visits to it (see :class:`Avoid`);
         #: all -1 between searches
         self.occ_head = np.full(graph.n_vertices, -1, dtype=np.int64)
+        #: the lattice of a grid graph (:func:`lattice_dims`; empty: a roadmap) and its
+        #: mid-edge stencils per collision distances (R, H), made on first use
+        self.dims = lattice_dims(graph)
+        #: the other agents' visits per block of the lattice (all 0 between searches)
+        self.blk = np.zeros(block_count(self.dims), dtype=np.int64)
+        self._graph = graph
+        self._near: dict[tuple[float, float], tuple] = {}
+
+    def near(self, R: float, H: float) -> tuple:
+        """The mid-edge test's stencil (:func:`near_table`) for collision distances R and
+        H, :data:`NO_NEAR` on a roadmap or for R = 0 (cached)."""
+        if R <= 0.0 or self.dims.shape[0] == 0:
+            return NO_NEAR
+        key = (float(R), float(H))
+        got = self._near.get(key)
+        if got is None:
+            g = self._graph
+            got = near_table(lattice_moves(g, self.dims), float(g.source.cell_size), R, H)
+            self._near[key] = got
+        return got
 
 
 def sipp(
@@ -116,7 +144,7 @@ class AgentSearch:
         # plain tuples (the compiled call types them several times faster than NamedTuples)
         self._graph = tuple(Moves(graph.indptr, graph.targets, graph.lengths, graph.coords))
         self._agent = (h_goal, 1.0 / speed, int(start), self._goal)
-        self._ws_args = (ws.v_slot, ws.e_slot, ws.occ_head)
+        self._ws_args = (ws.v_slot, ws.e_slot, ws.occ_head, ws.dims, ws.blk)
 
     def __call__(self, arr: np.ndarray, avoid: tuple | None = None) -> Path:
         """The earliest-arrival path under the constraint array ``arr`` (see :func:`sipp`),
@@ -135,9 +163,11 @@ class AgentSearch:
             return arr, Path(NO_PATH.vertices, NO_PATH.times, INF, 0)
         ws = self._ws
         if avoid is None:
-            avoid = NO_AVOID
+            avoid, near = NO_AVOID, NO_NEAR
+        else:
+            near = ws.near(avoid[7], avoid[8]) if avoid[7] > 0.0 else NO_NEAR
         arr, status, r1, r2, found, verts, times, pos, cost, expanded, best = search_under(
-            base, extra, self._graph, self._agent, self._ws_args, ws.best, avoid
+            base, extra, self._graph, self._agent, self._ws_args, ws.best, avoid, near
         )
         ws.best = best
         if status > NO_SOLUTION:

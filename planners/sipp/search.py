@@ -19,7 +19,7 @@ import numpy as np
 from mapf_jitcache import njit
 from planners.geometry import EPS, INF
 from planners.sipp.heap import Open, grid_time, pop, push
-from planners.sipp.occupancy import meetings, occupancy, popcount
+from planners.sipp.occupancy import candidates, clear, meetings, occupancy, popcount
 from planners.sipp.tables import (
     OK,
     Intervals,
@@ -77,19 +77,22 @@ FIRST_CAPACITY = 1024
 
 
 @njit(cache=True)
-def search_under(base, extra, graph, agent, ws, best, avoid):
+def search_under(base, extra, graph, agent, ws, best, avoid, near):
     """Sort the constraint rows of ``base`` then ``extra`` into the search's tables, search
     and reset the workspace. The arguments are plain tuples (numba types those several times
     faster than NamedTuples, and this runs once per search): ``graph`` the fields of
     :class:`planners.sipp.tables.Moves`, ``agent`` (h_goal, inv_speed, start, goal) as in
-    :class:`Query`, ``ws`` the workspace's (v_slot, e_slot, occ_head), ``best`` its state
+    :class:`Query`, ``ws`` the workspace's (v_slot, e_slot, occ_head, lattice dims, block counts),
+    ``best`` its state
     table (grown and returned when too small), ``avoid`` the paths to avoid
-    (:meth:`planners.sipp.Avoid.args`; none: plain). Returns (the rows as one array,
+    (:meth:`planners.sipp.Avoid.args`; none: plain), ``near`` the mid-edge test's stencil
+    (:func:`planners.sipp.occupancy.near_table`; :data:`~planners.sipp.occupancy.NO_NEAR`:
+    off). Returns (the rows as one array,
     status, row, row, found, vertices, times, positions, cost, expanded, best); status
     names a bad input's rows (:data:`planners.sipp.tables.OK` ...)."""
     g = Moves(*graph)
     h_goal, inv_speed, start, goal = agent
-    v_slot, e_slot, occ_head = ws
+    v_slot, e_slot, occ_head, dims, blk = ws
     # the helpers of this function are written inline: each compiled function of its own
     # costs compile time on a cold cache (the first plan of an install)
     if extra.shape[0] == 0:
@@ -109,10 +112,11 @@ def search_under(base, extra, graph, agent, ws, best, avoid):
         if best.shape[0] < need:
             best = np.full(need, -1, dtype=np.int64)
         q = Query(h_goal, inv_speed, start, goal, 0.0, 0.0)
-        vis = occupancy(avoid, occ_head)
+        vis = occupancy(avoid, occ_head, g.coords, dims, near, blk)
         iv = Intervals(v_slot, no, np.empty((0, 3)), np.int64(1), e_slot, no, np.empty((0, 2)),
                        no, no)  # fmt: skip
         found, verts, times, cost, expanded = _sipp_kernel(g, q, iv, no_landmarks(), vis, best)
+        clear(vis)
         return C, OK, -1, -1, found, verts, times, g.coords[verts], cost, expanded, best
     status, r1, rows = rows_by_kind(C, g, goal)
     if status != OK:
@@ -129,7 +133,7 @@ def search_under(base, extra, graph, agent, ws, best, avoid):
     expanded = 0
     # the other agents' visits, for the tie-break toward meeting fewer of them (none: no
     # tables to allocate)
-    vis = occupancy(avoid, occ_head)
+    vis = occupancy(avoid, occ_head, g.coords, dims, near, blk)
     if status == OK:
         need = n_v * (iv.max_iv + 1) * (lm.u.shape[0] + 1)
         if best.shape[0] < need:
@@ -138,8 +142,7 @@ def search_under(base, extra, graph, agent, ws, best, avoid):
                   max(goal_t0, rows.goal_after))  # fmt: skip
         found, verts, times, cost, expanded = _sipp_kernel(g, q, iv, lm, vis, best)
     # reset the workspace: the visits' heads, the vertices' and moves' slots
-    for r in range(vis.v.shape[0]):
-        occ_head[vis.v[r]] = -1
+    clear(vis)
     for r in range(iv.v_ids.shape[0]):
         v_slot[iv.v_ids[r]] = -1
     for r in range(iv.e_ids.shape[0]):
@@ -252,6 +255,7 @@ def _search_loop(g, q, iv, lm, vis, best, ints, floats, counts):
     n_layers = n_lm + 1
     n_slots = max_iv + 1
     avoiding = vis.lo.shape[0] > 0
+    mid = avoiding and vis.reach > 0.0
     cap = ints.shape[1]
     nodes = Nodes(ints[_KEY], ints[_V], ints[_IV], ints[_LAYER], ints[_PARENT], ints[_MASK],
                   floats[_G], floats[_DEP])  # fmt: skip
@@ -289,6 +293,9 @@ def _search_loop(g, q, iv, lm, vis, best, ints, floats, counts):
         else:
             v_end = INF
         expanded += 1
+        # the other agents' visits near v, for the mid-edge part of the tie-break
+        if mid:
+            candidates(vis, v, t)
         if v == goal and layer == n_lm and v_end == INF and t >= goal_after:
             counts[0] = n_nodes
             counts[1] = n_heap
@@ -356,18 +363,18 @@ def _search_loop(g, q, iv, lm, vis, best, ints, floats, counts):
                                 break
                             c_arr, slot = c_dep + c, k
                         key = (w * n_slots + slot) * n_layers + new_layer
+                        tie = best[key] >= 0 and c_arr >= node_g[best[key]] - 1e-12
+                        if tie and (c_arr > node_g[best[key]] + 1e-12 or not avoiding):
+                            continue  # a later arrival (the meetings are not needed)
                         mask = node_mask[idx]
                         if avoiding:
                             parked = (w == goal and b_w == INF and new_layer == n_lm
                                       and c_arr >= goal_after)  # fmt: skip
                             mask |= meetings(vis, v, w, t, c_dep, c_arr, c, parked)
-                        if best[key] >= 0 and c_arr >= node_g[best[key]] - 1e-12:
+                        if tie and popcount(mask) >= popcount(node_mask[best[key]]):
                             # an arrival as early as the state's best replaces it only when
                             # it meets fewer other paths
-                            if c_arr > node_g[best[key]] + 1e-12 or not avoiding:
-                                continue
-                            if popcount(mask) >= popcount(node_mask[best[key]]):
-                                continue
+                            continue
                         node_v[n_nodes] = w
                         node_key[n_nodes] = key
                         node_iv[n_nodes] = k
