@@ -604,13 +604,14 @@ def test_ctrl_c_during_a_parallel_sweep_is_one_line_and_keeps_the_rows(tmp_path)
     out = tmp_path / "b"
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
     p = subprocess.Popen(
-        # enough runs that many are left when the first reaches the CSV (after the first
-        # run's warm-up the rest go at ~2 per second: with 8 a fast machine could finish
-        # them all before the signal lands, and exit 0)
-        [sys.executable, "-m", "mapf_cli", "bench", "--controllers", "bll", "--runs", "60",
+        [sys.executable, "-m", "mapf_cli", "bench", "--controllers", "bll", "--runs", "8",
          "--jobs", "2", "--out", str(out), "--figures", "none"],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True,
+        # SIGINT as a terminal delivers it: a test run started in the background of a
+        # non-interactive shell ignores SIGINT, the child would inherit that, and Python
+        # then installs no KeyboardInterrupt handler (the sweep would run to the end)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     csv_path = out / "bench.csv"
     deadline = time.monotonic() + 600
@@ -624,4 +625,4 @@ def test_ctrl_c_during_a_parallel_sweep_is_one_line_and_keeps_the_rows(tmp_path)
     assert p.returncode == 130, err[-2000:]
     assert "Traceback" not in err and "interrupted" in err
     rows = bench.read_csv(csv_path)
-    assert len(rows) % 3 == 0 and 3 <= len(rows) < 180
+    assert len(rows) % 3 == 0 and 3 <= len(rows) < 24

@@ -31,8 +31,11 @@ def _solve(grid, starts, goals, k, bypass):
 @given(seed=st.integers(0, 10**6), n=st.integers(4, 9), k=st.sampled_from([2, 3, 4]))
 def test_bypass_keeps_the_optimum(seed, n, k):
     grid, starts, goals = _instance(seed, n)
-    off = _solve(grid, starts, goals, k, False)
-    assume(off.solved)
+    try:
+        off = _solve(grid, starts, goals, k, False)
+    except ValueError:  # a goal the walls cut off from its start
+        off = None
+    assume(off is not None and off.solved)
     on = _solve(grid, starts, goals, k, True)
     assert on.solved
     assert abs(on.plan.sum_of_costs - off.plan.sum_of_costs) < 1e-6
