@@ -54,10 +54,11 @@ def test_at_k4_a_knight_move_passes_vertices():
 
 
 @njit(cache=False)
-def _mid(avoid, head, coords, dims, near, blk, v, w, g, dep, arr, parked):
-    vis = occupancy(avoid, head, coords, dims, near, blk)
-    candidates(vis, v, g)
-    got = mid_edge(vis, v, w, g, dep, arr, parked, np.int64(0))
+def _mid(avoid, ws, coords, near, v, w, g, dep, arr, parked):
+    head, dims, blk, vblock = ws
+    vis = occupancy(avoid, head, coords, dims, near, blk, vblock)
+    candidates(vis, v, g, g + 100.0)
+    got = mid_edge(vis, v, w, g, dep, arr, parked, np.int64(0), g + 100.0)
     clear(vis)
     return got
 
@@ -144,9 +145,8 @@ def test_mid_edge_equals_the_exact_collision_test(lattice, seed, n_paths, wait, 
     avoid = Avoid(
         verts, times, offs, lens, np.arange(n_paths, dtype=np.int64), -1, 0.0, R, math.inf
     )
-    got = _mid(
-        avoid.args(), ws.occ_head, g.coords, ws.dims, near, ws.blk, v, w, t0, dep, arr, parked
-    )
+    arrays = (ws.occ_head, ws.dims, ws.blk, ws.vblock)
+    got = _mid(avoid.args(), arrays, g.coords, near, v, w, t0, dep, arr, parked)
     want = _brute(g, paths, v, w, t0, dep, arr, parked)
     assert {q for q in range(n_paths) if got >> q & 1} == want
     assert (ws.occ_head == -1).all() and (ws.blk == 0).all()  # the workspace is reset

@@ -25,6 +25,7 @@ from planners.sipp.occupancy import (
     lattice_dims,
     lattice_moves,
     near_table,
+    vertex_blocks,
 )
 from planners.sipp.search import search_under
 from planners.sipp.tables import BAD_FINAL, BAD_STAY, NO_SOLUTION, Moves
@@ -76,6 +77,7 @@ class Workspace:
         self.dims = lattice_dims(graph)
         #: the other agents' visits per block of the lattice (all 0 between searches)
         self.blk = np.zeros(block_count(self.dims), dtype=np.int64)
+        self.vblock = vertex_blocks(self.dims)
         self._graph = graph
         self._near: dict[tuple[float, float], tuple] = {}
 
@@ -143,8 +145,9 @@ class AgentSearch:
         self._reachable = bool(math.isfinite(h_goal[start]))
         # plain tuples (the compiled call types them several times faster than NamedTuples)
         self._graph = tuple(Moves(graph.indptr, graph.targets, graph.lengths, graph.coords))
-        self._agent = (h_goal, 1.0 / speed, int(start), self._goal)
-        self._ws_args = (ws.v_slot, ws.e_slot, ws.occ_head, ws.dims, ws.blk)
+        longest = float(graph.lengths.max()) if len(graph.lengths) else 0.0
+        self._agent = (h_goal, 1.0 / speed, int(start), self._goal, longest / speed)
+        self._ws_args = (ws.v_slot, ws.e_slot, ws.occ_head, ws.dims, ws.blk, ws.vblock)
 
     def __call__(self, arr: np.ndarray, avoid: tuple | None = None) -> Path:
         """The earliest-arrival path under the constraint array ``arr`` (see :func:`sipp`),

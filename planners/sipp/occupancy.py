@@ -268,8 +268,10 @@ class Visits(NamedTuple):
     the vertices' ``coords``, the lattice ``dims`` (:func:`lattice_dims`) and the
     stencil's ``dm``, ``type_of``, ``member`` and ``uni`` (:func:`near_table`), uni's rows
     as vertex id offsets ``uni_lin`` and its reach per axis ``span``, the visits per block
-    ``blk`` (:data:`BLOCK`); the first ``n_cand[0]`` of ``cand`` are the visits near the
-    vertex being expanded, at the rows ``cand_u`` of uni (:func:`candidates`)."""
+    ``blk`` (:data:`BLOCK`) and each vertex's block ``vblock``; the first ``n_cand[0]`` of
+    ``cand`` are the visits near the vertex being expanded, at the rows ``cand_u`` of uni,
+    the first ``n_cand[1]`` of them those starting within the gather's horizon
+    (:func:`candidates`)."""
 
     head: np.ndarray
     v: np.ndarray
@@ -289,6 +291,7 @@ class Visits(NamedTuple):
     uni_lin: np.ndarray
     span: np.ndarray
     blk: np.ndarray
+    vblock: np.ndarray
     cand: np.ndarray
     cand_u: np.ndarray
     n_cand: np.ndarray
@@ -297,12 +300,13 @@ class Visits(NamedTuple):
 
 
 @njit(cache=True)
-def occupancy(avoid, head, coords, dims, near, blk):
+def occupancy(avoid, head, coords, dims, near, blk, vblock):
     """The visits (:class:`Visits`) of the paths of ``avoid`` (:class:`Avoid`), linked per
     vertex through the workspace's ``head``; for the mid-edge test the graph's vertex
     ``coords``, lattice ``dims``, the stencil ``near`` (:func:`near_table`; off when it
-    is empty, :data:`NO_NEAR`) and the workspace's visit counts per block ``blk``
-    (:func:`block_count`; all 0 between searches)."""
+    is empty, :data:`NO_NEAR`), the workspace's visit counts per block ``blk``
+    (:func:`block_count`; all 0 between searches) and each vertex's block ``vblock``
+    (:func:`vertex_blocks`)."""
     a = Avoid(*avoid)
     verts, times, offs, lens, pids, skip = a.verts, a.times, a.offs, a.lens, a.pids, a.skip
     total = 0
@@ -342,7 +346,7 @@ def occupancy(avoid, head, coords, dims, near, blk):
     reach = a.reach if (dims.shape[0] == 3 and uni.shape[0] > 0) else 0.0
     if reach > 0.0:
         for r in range(m):
-            blk[_block(rv[r], dims)] += 1
+            blk[vblock[rv[r]]] += 1
     # the stencil's offsets as vertex id offsets, and how far it reaches per axis
     uni_lin = np.empty(uni.shape[0], dtype=np.int64)
     span = np.zeros(3, dtype=np.int64)
@@ -353,10 +357,10 @@ def occupancy(avoid, head, coords, dims, near, blk):
                 span[d] = max(span[d], abs(uni[q, d]))
     cand = np.empty(m, dtype=np.int64)
     cand_u = np.empty(m, dtype=np.int64)
-    n_cand = np.zeros(1, dtype=np.int64)
+    n_cand = np.zeros(2, dtype=np.int64)
     return Visits(head, rv[:m], lo[:m], hi[:m], nxt[:m], link[:m], bit[:m], a.window, arr[:m],
-                  coords, dims, dm, type_of, member, uni, uni_lin, span, blk, cand, cand_u,
-                  n_cand, reach, a.height)  # fmt: skip
+                  coords, dims, dm, type_of, member, uni, uni_lin, span, blk, vblock, cand,
+                  cand_u, n_cand, reach, a.height)  # fmt: skip
 
 
 def block_count(dims: np.ndarray) -> int:
@@ -366,13 +370,14 @@ def block_count(dims: np.ndarray) -> int:
     return int(np.prod([-(-int(n) // BLOCK) for n in dims]))
 
 
-@njit(cache=True, inline="always")
-def _block(x, dims):
-    """The block (:data:`BLOCK`) holding lattice vertex x."""
-    n1, n2 = dims[1], dims[2]
-    b1 = (n1 + BLOCK - 1) // BLOCK
-    b2 = (n2 + BLOCK - 1) // BLOCK
-    return ((x // (n1 * n2) // BLOCK) * b1 + (x // n2) % n1 // BLOCK) * b2 + x % n2 // BLOCK
+def vertex_blocks(dims: np.ndarray) -> np.ndarray:
+    """Each lattice vertex's block (:data:`BLOCK`; blocks in C order over the lattice
+    ``dims``); empty for a roadmap."""
+    if dims.shape[0] == 0:
+        return np.zeros(0, dtype=np.int64)
+    idx = np.indices(tuple(int(n) for n in dims)).reshape(3, -1) // BLOCK
+    nb = [-(-int(n) // BLOCK) for n in dims]
+    return ((idx[0] * nb[1] + idx[1]) * nb[2] + idx[2]).astype(np.int64)
 
 
 @njit(cache=True)
@@ -382,7 +387,7 @@ def clear(vis):
         vis.head[vis.v[r]] = -1
     if vis.reach > 0.0:
         for r in range(vis.v.shape[0]):
-            vis.blk[_block(vis.v[r], vis.dims)] = 0
+            vis.blk[vis.vblock[vis.v[r]]] = 0
 
 
 @njit(cache=True, inline="always")
@@ -428,16 +433,18 @@ def _closer(p0, p1, s0, e0, q0, q1, s1, e1, R, H):
     return min(abs(dz), abs(z_end)) < H - GEOM_TOL
 
 
-@njit(cache=True, inline="always")  # per expansion: no call passing the visits
-def candidates(vis, v, t):
-    """Gather into ``vis.cand`` (rows of uni in ``vis.cand_u``, count in ``vis.n_cand``)
-    the visits at the vertices of the stencil ``uni`` around v that end after t (no action
-    out of v starting at t or later can meet the others)."""
+@njit(cache=True)
+def candidates(vis, v, t, t_hi):
+    """Gather into ``vis.cand`` (rows of uni in ``vis.cand_u``) the visits at the vertices
+    of the stencil ``uni`` around v that end after t (no action out of v starting at t or
+    later can meet the others): ``vis.n_cand[0]`` of them, the first ``vis.n_cand[1]``
+    those starting before ``t_hi`` (the only ones an action ending by then can meet)."""
     head, link, hi, arr, cand, cand_u = vis.head, vis.link, vis.hi, vis.arr, vis.cand, vis.cand_u
     dims, uni, span, blk = vis.dims, vis.uni, vis.span, vis.blk
     n1, n2 = dims[1], dims[2]
     a0, a1, a2 = v // (n1 * n2), (v // n2) % n1, v % n2
     vis.n_cand[0] = 0
+    vis.n_cand[1] = 0
     # no visit in the blocks the stencil reaches: nothing to gather
     b1 = (n1 + BLOCK - 1) // BLOCK
     b2 = (n2 + BLOCK - 1) // BLOCK
@@ -468,17 +475,28 @@ def candidates(vis, v, t):
                 n += 1
             r = link[r]
     vis.n_cand[0] = n
+    # the ones starting before t_hi first
+    lo = vis.lo
+    k = 0
+    for c in range(n):
+        if lo[cand[c]] < t_hi:
+            cand[k], cand[c] = cand[c], cand[k]
+            cand_u[k], cand_u[c] = cand_u[c], cand_u[k]
+            k += 1
+    vis.n_cand[1] = k
 
 
-@njit(cache=True, inline="always")  # per generated node: no call passing the visits
-def mid_edge(vis, v, w, g, dep, arr, parked, mask):
+@njit(cache=True)
+def mid_edge(vis, v, w, g, dep, arr, parked, mask, t_hi):
     """The bits of the paths with an action that comes closer than the visits' reach
     (:func:`_closer`) to one of the move's actions without sharing a vertex with that
     action: the wait at v from g to dep, the move to w from dep to arr, and (``parked``) the
     stay at w from arr for ever; only the visits gathered for v (:func:`candidates`) in the stencil
     of each action are looked at, and paths already in ``mask`` are not tested again."""
     found = np.int64(0)
-    n_cand = vis.n_cand[0]
+    # a move ending by t_hi (the gather's horizon) that is not parked meets only the
+    # visits starting before it
+    n_cand = vis.n_cand[1] if (arr <= t_hi and not parked) else vis.n_cand[0]
     if n_cand == 0:
         return found  # no other agent near v (the common case on a large map)
     coords, cand, cand_u, member = vis.coords, vis.cand, vis.cand_u, vis.member
@@ -556,8 +574,6 @@ def meetings(vis, v, w, g, dep, arr, c, parked):
         if (lo[r] <= b and hi[r] >= a) or (nxt[r] == v and hi[r] < arr and hi[r] + c > dep):
             mask |= bit[r]
         r = link[r]
-    if vis.reach > 0.0:
-        mask |= mid_edge(vis, v, w, g, dep, arr, parked, mask)
     return mask
 
 

@@ -19,7 +19,7 @@ import numpy as np
 from mapf_jitcache import njit
 from planners.geometry import EPS, INF
 from planners.sipp.heap import Open, grid_time, pop, push
-from planners.sipp.occupancy import candidates, clear, meetings, occupancy, popcount
+from planners.sipp.occupancy import candidates, clear, meetings, mid_edge, occupancy, popcount
 from planners.sipp.tables import (
     OK,
     Intervals,
@@ -37,7 +37,8 @@ class Query(NamedTuple):
     (V,) (coordinate units), ``inv_speed`` (s per unit), ``start`` and ``goal`` vertices,
     the latest final-arrival bound ``goal_after`` (s; the goal counts as reached only from
     then on) and ``h_floor`` (s), below which no arrival at the goal to stay there can come
-    (the start of its last safe interval, or ``goal_after``)."""
+    (the start of its last safe interval, or ``goal_after``); ``c_max`` the longest move's
+    duration (s)."""
 
     h_goal: np.ndarray
     inv_speed: float
@@ -45,6 +46,7 @@ class Query(NamedTuple):
     goal: int
     goal_after: float
     h_floor: float
+    c_max: float
 
 
 class Nodes(NamedTuple):
@@ -81,8 +83,9 @@ def search_under(base, extra, graph, agent, ws, best, avoid, near):
     """Sort the constraint rows of ``base`` then ``extra`` into the search's tables, search
     and reset the workspace. The arguments are plain tuples (numba types those several times
     faster than NamedTuples, and this runs once per search): ``graph`` the fields of
-    :class:`planners.sipp.tables.Moves`, ``agent`` (h_goal, inv_speed, start, goal) as in
-    :class:`Query`, ``ws`` the workspace's (v_slot, e_slot, occ_head, lattice dims, block counts),
+    :class:`planners.sipp.tables.Moves`, ``agent`` (h_goal, inv_speed, start, goal, c_max) as in
+    :class:`Query`, ``ws`` the workspace's (v_slot, e_slot, occ_head, lattice dims, block counts,
+    vertex blocks),
     ``best`` its state
     table (grown and returned when too small), ``avoid`` the paths to avoid
     (:meth:`planners.sipp.Avoid.args`; none: plain), ``near`` the mid-edge test's stencil
@@ -91,8 +94,8 @@ def search_under(base, extra, graph, agent, ws, best, avoid, near):
     status, row, row, found, vertices, times, positions, cost, expanded, best); status
     names a bad input's rows (:data:`planners.sipp.tables.OK` ...)."""
     g = Moves(*graph)
-    h_goal, inv_speed, start, goal = agent
-    v_slot, e_slot, occ_head, dims, blk = ws
+    h_goal, inv_speed, start, goal, c_max = agent
+    v_slot, e_slot, occ_head, dims, blk, vblock = ws
     # the helpers of this function are written inline: each compiled function of its own
     # costs compile time on a cold cache (the first plan of an install)
     if extra.shape[0] == 0:
@@ -111,8 +114,8 @@ def search_under(base, extra, graph, agent, ws, best, avoid, near):
         need = n_v * 2
         if best.shape[0] < need:
             best = np.full(need, -1, dtype=np.int64)
-        q = Query(h_goal, inv_speed, start, goal, 0.0, 0.0)
-        vis = occupancy(avoid, occ_head, g.coords, dims, near, blk)
+        q = Query(h_goal, inv_speed, start, goal, 0.0, 0.0, c_max)
+        vis = occupancy(avoid, occ_head, g.coords, dims, near, blk, vblock)
         iv = Intervals(v_slot, no, np.empty((0, 3)), np.int64(1), e_slot, no, np.empty((0, 2)),
                        no, no)  # fmt: skip
         found, verts, times, cost, expanded = _sipp_kernel(g, q, iv, no_landmarks(), vis, best)
@@ -133,13 +136,13 @@ def search_under(base, extra, graph, agent, ws, best, avoid, near):
     expanded = 0
     # the other agents' visits, for the tie-break toward meeting fewer of them (none: no
     # tables to allocate)
-    vis = occupancy(avoid, occ_head, g.coords, dims, near, blk)
+    vis = occupancy(avoid, occ_head, g.coords, dims, near, blk, vblock)
     if status == OK:
         need = n_v * (iv.max_iv + 1) * (lm.u.shape[0] + 1)
         if best.shape[0] < need:
             best = np.full(need, -1, dtype=np.int64)
         q = Query(h_goal, inv_speed, start, goal, rows.goal_after,
-                  max(goal_t0, rows.goal_after))  # fmt: skip
+                  max(goal_t0, rows.goal_after), c_max)  # fmt: skip
         found, verts, times, cost, expanded = _sipp_kernel(g, q, iv, lm, vis, best)
     # reset the workspace: the visits' heads, the vertices' and moves' slots
     clear(vis)
@@ -256,6 +259,8 @@ def _search_loop(g, q, iv, lm, vis, best, ints, floats, counts):
     n_slots = max_iv + 1
     avoiding = vis.lo.shape[0] > 0
     mid = avoiding and vis.reach > 0.0
+    # the longest move's duration: the horizon of the mid-edge test's gathered visits
+    c_max = q.c_max
     cap = ints.shape[1]
     nodes = Nodes(ints[_KEY], ints[_V], ints[_IV], ints[_LAYER], ints[_PARENT], ints[_MASK],
                   floats[_G], floats[_DEP])  # fmt: skip
@@ -295,7 +300,7 @@ def _search_loop(g, q, iv, lm, vis, best, ints, floats, counts):
         expanded += 1
         # the other agents' visits near v, for the mid-edge part of the tie-break
         if mid:
-            candidates(vis, v, t)
+            candidates(vis, v, t, t + c_max)
         if v == goal and layer == n_lm and v_end == INF and t >= goal_after:
             counts[0] = n_nodes
             counts[1] = n_heap
@@ -371,6 +376,9 @@ def _search_loop(g, q, iv, lm, vis, best, ints, floats, counts):
                             parked = (w == goal and b_w == INF and new_layer == n_lm
                                       and c_arr >= goal_after)  # fmt: skip
                             mask |= meetings(vis, v, w, t, c_dep, c_arr, c, parked)
+                            if mid:
+                                mask |= mid_edge(vis, v, w, t, c_dep, c_arr, parked, mask,
+                                                 t + c_max)  # fmt: skip
                         if tie and popcount(mask) >= popcount(node_mask[best[key]]):
                             # an arrival as early as the state's best replaces it only when
                             # it meets fewer other paths
