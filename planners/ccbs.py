@@ -213,9 +213,8 @@ class CCBS:
         #: k = 4 (the reference: 19569 and 38938); 2x was best over all rows
         self.window = (2.0 * problem.extent_r.max(axis=1) / np.asarray(problem.speeds)).tolist()
         #: per agent, the collision distances (R, H) of the tie-break's mid-edge test (R 0:
-        #: off), the largest over the other agents
-        reach = problem.extent_r.max(axis=1) if config.mid_edge else np.zeros(problem.n)
-        self.reach = list(zip(reach.tolist(), problem.extent_h.max(axis=1).tolist()))
+        #: off; :meth:`Problem.mid_edge_reach`)
+        self.reach = problem.mid_edge_reach(config.mid_edge, config.mid_edge_max_stencil)
 
     # ------------------------------------------------------------- low level
     def _plan(self, agent: int, constraints: np.ndarray, others: np.ndarray | None = None,

@@ -220,7 +220,7 @@ class Ahead:
     them (:class:`planners.sipp.Avoid`): prioritized planning prefers, among an agent's
     optimal paths under its reservations, one meeting fewer of the agents still to plan."""
 
-    def __init__(self, problem: Problem, mid_edge: bool = True) -> None:
+    def __init__(self, problem: Problem, mid_edge: bool = True, max_stencil: int = 8) -> None:
         paths = [plan_agent(problem, a, NO_CONSTRAINTS) for a in range(problem.n)]
         lens = np.array([len(p.times) for p in paths], dtype=np.int64)
         self.offs = np.concatenate(([0], np.cumsum(lens)[:-1])).astype(np.int64)
@@ -230,8 +230,7 @@ class Ahead:
         #: per agent, how long (s) another agent at the same vertex counts as met (as CCBS)
         self.window = (2.0 * problem.extent_r.max(axis=1) / np.asarray(problem.speeds)).tolist()
         #: per agent, the mid-edge test's collision distances (R, H) as CCBS (R 0: off)
-        reach = problem.extent_r.max(axis=1) if mid_edge else np.zeros(problem.n)
-        self.reach = list(zip(reach.tolist(), problem.extent_h.max(axis=1).tolist()))
+        self.reach = problem.mid_edge_reach(mid_edge, max_stencil)
 
     def avoid(self, agent: int, later: np.ndarray) -> tuple:
         """The tie-break's arguments for ``agent`` against the agents ``later``."""
@@ -303,7 +302,7 @@ def search(problem: Problem, config, *, anytime: bool = False, seed: int = 0,
             tries += 1
             stats.hl_expanded += 1
             if tie_break and ahead is None:
-                ahead = Ahead(problem, config.mid_edge)
+                ahead = Ahead(problem, config.mid_edge, config.mid_edge_max_stencil)
             paths, failed = plan_in_order(problem, order, res, stats, ahead)
             if paths is not None:
                 cost = float(sum(p.cost for p in paths))

@@ -88,6 +88,18 @@ class Problem:
         self.deadline = deadline
         self._low_level: list[AgentSearch | None] = [None] * self.n
 
+    def mid_edge_reach(self, on: bool, max_stencil: int) -> list[tuple[float, float]]:
+        """Per agent, the collision distances (R, H) of SIPP's mid-edge test, the largest
+        over the other agents; R = 0 (off) unless ``on`` and the agent's lattice stencil
+        has at most ``max_stencil`` vertices (:class:`planners.result.CCBSConfig`)."""
+        out = []
+        for a in range(self.n):
+            R = float(self.extent_r[a].max())
+            H = float(self.extent_h[a].max())
+            use = on and self.workspaces[a].stencil_size(R, H) <= max_stencil
+            out.append((R if use else 0.0, H))
+        return out
+
     def check_time(self) -> None:
         """Raise TimeLimitReached when the deadline has passed."""
         if time.perf_counter() > self.deadline:

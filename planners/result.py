@@ -49,6 +49,11 @@ class CCBSConfig:
     #: SIPP's conflict-avoidance tie-break also sees actions sharing no vertex (moves
     #: crossing mid-edge, passing a waiting agent; :mod:`planners.sipp.occupancy`)
     mid_edge: bool = True
+    #: ... on lattices whose largest per-move stencil (vertices looked at per move,
+    #: :meth:`planners.sipp.Workspace.stencil_size`) is at most this: 2 at k = 3, 22 at
+    #: k = 4, 60 at k = 5. At k = 5 its cost per node outweighed the nodes it saved on
+    #: most measured instances (benchmarks/RESULTS.md, planner scale)
+    mid_edge_max_stencil: int = 8
     #: bypass (Boyarski et al., IJCAI 2015): on a conflict that is not cardinal, a child
     #: whose path costs the same and leaves fewer conflicting pairs gives the node that
     #: path instead of branching (the node keeps its constraints, so nothing is pruned)
@@ -75,6 +80,15 @@ class CCBSConfig:
             raise ValueError(f"CCBSConfig.gamma must be in (0, 1), got {self.gamma!r}")
         if not self.time_limit > 0.0:
             raise ValueError(f"CCBSConfig.time_limit must be > 0 s, got {self.time_limit!r}")
+        if (
+            isinstance(self.mid_edge_max_stencil, bool)
+            or not isinstance(self.mid_edge_max_stencil, int)
+            or self.mid_edge_max_stencil < 0
+        ):
+            raise ValueError(
+                "CCBSConfig.mid_edge_max_stencil must be an int >= 0, got "
+                f"{self.mid_edge_max_stencil!r}"
+            )
         if self.node_limit is not None and self.node_limit < 1:
             raise ValueError(f"CCBSConfig.node_limit must be >= 1, got {self.node_limit!r}")
 

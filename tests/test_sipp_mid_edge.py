@@ -206,3 +206,27 @@ def test_lattice_moves_are_the_grids_moves(shape, k):
             for m in lattice_moves(graph, lattice_dims(graph))
         }
         assert got == want
+
+
+@pytest.mark.parametrize("k,on", [(2, True), (3, True), (4, False), (5, False)])
+def test_the_default_runs_the_test_where_its_stencil_is_small(k, on):
+    """CCBSConfig.mid_edge_max_stencil (8): on at k <= 3 (stencils of 0 and 2 vertices),
+    off at k = 4 and 5 (22 and 60), where it cost more per node than it saved."""
+    from planners import CCBSConfig
+    from planners.problem import build_problem
+
+    cfg = CCBSConfig()
+    p = build_problem(Grid(np.zeros((6, 6), dtype=bool)), [(0, 0), (5, 5)], [(5, 5), (0, 0)],
+                      connectedness=k)  # fmt: skip
+    reach = p.mid_edge_reach(cfg.mid_edge, cfg.mid_edge_max_stencil)
+    assert [r > 0 for r, _ in reach] == [on, on]
+    assert all(r == 0 for r, _ in p.mid_edge_reach(False, 10**6))
+    assert all(r > 0 for r, _ in p.mid_edge_reach(True, 10**6))
+
+
+@pytest.mark.parametrize("bad", [-1, 2.5, True, None])
+def test_a_bad_stencil_limit_is_refused(bad):
+    from planners import CCBSConfig
+
+    with pytest.raises(ValueError, match="mid_edge_max_stencil"):
+        CCBSConfig(mid_edge_max_stencil=bad)

@@ -81,6 +81,14 @@ class Workspace:
         self._graph = graph
         self._near: dict[tuple[float, float], tuple] = {}
 
+    def stencil_size(self, R: float, H: float) -> int:
+        """The most vertices the mid-edge test looks at for one move (the largest stencil
+        of :meth:`near`; 0 on a roadmap): 2 on a 2D grid at k = 3 with the reference's
+        disks, 22 at k = 4, 60 at k = 5."""
+        near = self.near(R, H)
+        member = near[2]
+        return int((member & 1).sum(axis=1).max()) if member.size else 0
+
     def near(self, R: float, H: float) -> tuple:
         """The mid-edge test's stencil (:func:`near_table`) for collision distances R and
         H, :data:`NO_NEAR` on a roadmap or for R = 0 (cached)."""
