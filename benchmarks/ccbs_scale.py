@@ -13,6 +13,7 @@ eccbs's proven bound on the same task.
     python benchmarks/ccbs_scale.py --quick         # empty-16-16 and room, 5 s, coarse steps
     python benchmarks/ccbs_scale.py --data DIR      # the shared data folder elsewhere
     python benchmarks/ccbs_scale.py --aaai          # the AAAI 2021 protocol, below
+    python benchmarks/ccbs_scale.py --vertex-tie-break --no-bypass   # this round's ablation
 
 ``--aaai``: the protocol of Andreychuk, Yakovlev, Boyarski and Stern, "Improving
 Continuous-time Conflict Based Search" (AAAI 2021): per instance, optimal CCBS in its full
@@ -88,15 +89,26 @@ def reference_max(ref: dict, name: str) -> int:
     return max((n for (s, n) in ref if s == name), default=0)
 
 
+#: the search options of the sweeps (``--vertex-tie-break``, ``--no-bypass``, ``--k``)
+OPTIONS = {"mid_edge": True, "bypass": True, "k": K}
+
+
 def run(world, tasks, n: int, algorithm: str, w: float, time_limit: float):
     """(result, seconds) of one planning call on the first n agents."""
     import planners
 
     t = time.perf_counter()
     starts, goals = [x.start for x in tasks[:n]], [x.goal for x in tasks[:n]]
-    res = planners.solve(world, starts, goals, algorithm=algorithm, w=w, connectedness=K,
-                         time_limit=time_limit)  # fmt: skip
+    cfg = planners.CCBSConfig(time_limit=time_limit, mid_edge=OPTIONS["mid_edge"],
+                              bypass=OPTIONS["bypass"])  # fmt: skip
+    res = planners.solve(world, starts, goals, algorithm=algorithm, w=w,
+                         connectedness=OPTIONS["k"], config=cfg)  # fmt: skip
     return res, time.perf_counter() - t
+
+
+def optimum(ref: dict, name: str, n: int) -> float | None:
+    """The reference's optimum for the first n agents of task 1 (k = 3 only)."""
+    return ref.get((name, n)) if OPTIONS["k"] == K else None
 
 
 def check(res, world, optimum: float | None, algorithm: str, w: float) -> list[str]:
@@ -129,12 +141,13 @@ def sweep(name: str, data: Path, ref: dict, step: int, cap: int, time_limit: flo
         best, secs, problems = 0, math.nan, []
         for n in range(step, min(cap, len(tasks)) + 1, step):
             res, dt = run(world, tasks, n, algorithm, w, time_limit)
-            print(f"  {name:24s} {label:11s} n={n:4d} {res.status:10s} {dt:6.2f} s",
-                  file=sys.stderr, flush=True)  # fmt: skip
+            print(f"  {name:24s} {label:11s} n={n:4d} {res.status:10s} {dt:6.2f} s  nodes "
+                  f"{res.stats.hl_expanded}", file=sys.stderr, flush=True)  # fmt: skip
             if not res.solved:
                 break
+            opt = optimum(ref, name, n)
             problems += [f"{name} {label} n={n}: {p}"
-                         for p in check(res, world, ref.get((name, n)), algorithm, w)]  # fmt: skip
+                         for p in check(res, world, opt, algorithm, w)]  # fmt: skip
             best, secs = n, dt
         out[label] = (best, secs, problems)
     return out
@@ -196,7 +209,9 @@ def aaai_sweep(world, tasks, k: int | None, start: int, time_limit: float, label
     def attempt(n: int) -> bool:
         starts, goals = [x.start for x in tasks[:n]], [x.goal for x in tasks[:n]]
         t = time.perf_counter()
-        res = planners.solve(world, starts, goals, time_limit=time_limit, **kw)
+        cfg = planners.CCBSConfig(time_limit=time_limit, mid_edge=OPTIONS["mid_edge"],
+                                  bypass=OPTIONS["bypass"])  # fmt: skip
+        res = planners.solve(world, starts, goals, config=cfg, **kw)
         dt = time.perf_counter() - t
         print(f"  {label:34s} n={n:4d} {res.status:10s} {dt:6.2f} s  nodes "
               f"{res.stats.hl_expanded}", file=sys.stderr, flush=True)  # fmt: skip
@@ -270,6 +285,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--algorithms", nargs="*", choices=[lab for lab, *_ in ALGORITHMS],
                     help="only these (default all)")  # fmt: skip
     ap.add_argument("--no-hall", action="store_true", help="skip the 100-drone hall")
+    ap.add_argument("--k", type=int, default=K,
+                    help=f"the sweeps' connectedness (default {K}; not --aaai)")  # fmt: skip
+    ap.add_argument(
+        "--vertex-tie-break",
+        action="store_true",
+        help="SIPP's tie-break without its mid-edge test (CCBSConfig.mid_edge)",
+    )
+    ap.add_argument("--no-bypass", action="store_true", help="optimal CCBS without bypass")
     ap.add_argument("--aaai", action="store_true",
                     help="the AAAI 2021 protocol beside its published medians (below)")  # fmt: skip
     ap.add_argument("--aaai-maps", nargs="*", metavar="SET[:K]",
@@ -280,6 +303,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--start", type=int, default=1,
                     help="--aaai: first N of each sweep (default 1)")  # fmt: skip
     a = ap.parse_args(argv)
+    OPTIONS.update(mid_edge=not a.vertex_tie_break, bypass=not a.no_bypass, k=a.k)
     csv_path = a.data / "ccbs" / "reference_results.csv"
     if not csv_path.is_file():
         print(f"error: the reference results are not at {csv_path}: this benchmark needs the "
@@ -325,7 +349,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         for lab, *_ in algos:
             problems += res[lab][2]
-    head = f"{'map (k = 3, task 1)':24s} {'reference':>9s}" + "".join(
+    head = f"{'map (k = ' + str(OPTIONS['k']) + ', task 1)':24s} {'reference':>9s}" + "".join(
         f" {lab:>11s}" for lab, *_ in algos) + "   eccbs-1.1 / reference, >= 2x"  # fmt: skip
     print(f"most agents solved within {limit:g} s (steps of {step}); reference: its "
           "recorded optimal maximum (full configuration)")  # fmt: skip
