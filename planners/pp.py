@@ -220,7 +220,7 @@ class Ahead:
     them (:class:`planners.sipp.Avoid`): prioritized planning prefers, among an agent's
     optimal paths under its reservations, one meeting fewer of the agents still to plan."""
 
-    def __init__(self, problem: Problem, mid_edge: bool = True, max_stencil: int = 8) -> None:
+    def __init__(self, problem: Problem, mid_edge: bool = True, max_stencil: int = 64) -> None:
         paths = [plan_agent(problem, a, NO_CONSTRAINTS) for a in range(problem.n)]
         lens = np.array([len(p.times) for p in paths], dtype=np.int64)
         self.offs = np.concatenate(([0], np.cumsum(lens)[:-1])).astype(np.int64)

@@ -51,9 +51,10 @@ class CCBSConfig:
     mid_edge: bool = True
     #: ... on lattices whose largest per-move stencil (vertices looked at per move,
     #: :meth:`planners.sipp.Workspace.stencil_size`) is at most this: 2 at k = 3, 22 at
-    #: k = 4, 60 at k = 5. At k = 5 its cost per node outweighed the nodes it saved on
-    #: most measured instances (benchmarks/RESULTS.md, planner scale)
-    mid_edge_max_stencil: int = 8
+    #: k = 4, 60 at k = 5 (2D grids: on), 94 on a 3D grid at k = 3 (off: not measured).
+    #: At k = 5 it costs 3-6x per node; over the AAAI sweeps it still gained more than it
+    #: lost (benchmarks/RESULTS.md, planner scale)
+    mid_edge_max_stencil: int = 64
     #: bypass (Boyarski et al., IJCAI 2015): on a conflict that is not cardinal, a child
     #: whose path costs the same and leaves fewer conflicting pairs gives the node that
     #: path instead of branching (the node keeps its constraints, so nothing is pruned)

@@ -208,16 +208,17 @@ def test_lattice_moves_are_the_grids_moves(shape, k):
         assert got == want
 
 
-@pytest.mark.parametrize("k,on", [(2, True), (3, True), (4, False), (5, False)])
-def test_the_default_runs_the_test_where_its_stencil_is_small(k, on):
-    """CCBSConfig.mid_edge_max_stencil (8): on at k <= 3 (stencils of 0 and 2 vertices),
-    off at k = 4 and 5 (22 and 60), where it cost more per node than it saved."""
+@pytest.mark.parametrize("shape,k,on", [((6, 6), 3, True), ((6, 6), 5, True),
+                                         ((4, 4, 3), 3, False)])  # fmt: skip
+def test_the_default_runs_the_test_where_its_stencil_is_small(shape, k, on):
+    """CCBSConfig.mid_edge_max_stencil (64): on for 2D grids up to k = 5 (stencils of 2,
+    22, 60 vertices), off on a 3D grid at k = 3 (94; not measured)."""
     from planners import CCBSConfig
     from planners.problem import build_problem
 
     cfg = CCBSConfig()
-    p = build_problem(Grid(np.zeros((6, 6), dtype=bool)), [(0, 0), (5, 5)], [(5, 5), (0, 0)],
-                      connectedness=k)  # fmt: skip
+    ends = [(0,) * len(shape), tuple(n - 1 for n in shape)]
+    p = build_problem(Grid(np.zeros(shape, dtype=bool)), ends, ends[::-1], connectedness=k)
     reach = p.mid_edge_reach(cfg.mid_edge, cfg.mid_edge_max_stencil)
     assert [r > 0 for r, _ in reach] == [on, on]
     assert all(r == 0 for r, _ in p.mid_edge_reach(False, 10**6))
