@@ -612,3 +612,7 @@ def warm_up() -> None:
     for branching in Branching:
         problem = build_problem(grid, [(0, 0), (0, 2)], [(0, 2), (0, 0)])
         CCBS(problem, CCBSConfig(branching=branching)).solve()
+    # crossing diagonals at k = 3: the tie-break's mid-edge test and bypass
+    square = Grid(np.zeros((3, 3), dtype=bool))
+    starts, goals = [(0, 0), (0, 2), (2, 0)], [(2, 2), (2, 0), (0, 2)]
+    CCBS(build_problem(square, starts, goals, connectedness=3), CCBSConfig()).solve()

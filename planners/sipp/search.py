@@ -376,7 +376,7 @@ def _search_loop(g, q, iv, lm, vis, best, ints, floats, counts):
                             parked = (w == goal and b_w == INF and new_layer == n_lm
                                       and c_arr >= goal_after)  # fmt: skip
                             mask |= meetings(vis, v, w, t, c_dep, c_arr, c, parked)
-                            if mid:
+                            if mid and vis.n_cand[0] > 0:  # others near v: test them
                                 mask |= mid_edge(vis, v, w, t, c_dep, c_arr, parked, mask,
                                                  t + c_max)  # fmt: skip
                         if tie and popcount(mask) >= popcount(node_mask[best[key]]):
