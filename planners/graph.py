@@ -249,5 +249,5 @@ def build_graph(world: Grid | Roadmap, connectedness: int = 2, shape: Shape | No
     move_len = np.linalg.norm(moves, axis=1) * cs
     src, col = np.nonzero(ok)
     dst = np.ravel_multi_index(tuple((idx[src] + moves[col]).T), occ.shape)
-    used = moves3[np.unique(col)]
+    used = moves3[np.flatnonzero(np.bincount(col, minlength=len(moves3)))]  # the moves in use
     return Graph(coords, *_csr(len(idx), src, dst, move_len[col]), world, used)
